@@ -1,0 +1,26 @@
+"""Gymnasium ids of the jaxvis environments, registered on ``import jaxvis``."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+# id -> (entry point, default kwargs). The robots keep their own step limits (the original
+# Kuka ends the physics loop early on its last step, so the limit is part of the simulation);
+# Racecar40 and ImageReach get theirs from their factories.
+ENV_SPECS: dict[str, tuple[str, dict]] = {
+    "jaxvis/KukaDiverseObject-v0": ("jaxvis.envs.kuka:KukaDiverseObjectEnv", {"is_test": False}),
+    "jaxvis/KukaDiverseObjectTest-v0": (
+        "jaxvis.envs.kuka:KukaDiverseObjectEnv",
+        {"is_test": True},
+    ),
+    "jaxvis/RacecarZED-v0": ("jaxvis.envs.racecar:RacecarZEDEnv", {}),
+    "jaxvis/RacecarZED40-v0": ("jaxvis.envs.racecar:make_racecar40", {}),
+    "jaxvis/ImageReach-v0": ("jaxvis.envs.image_reach:ImageReachEnv", {}),
+}
+
+
+def register_envs() -> None:
+    """Registers every id in ``ENV_SPECS`` with gymnasium (idempotent)."""
+    for env_id, (entry_point, kwargs) in ENV_SPECS.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=entry_point, kwargs=kwargs)
