@@ -1,0 +1,318 @@
+"""Vector envs for S seeds x E envs per seed, and reshapes between (S*E, ...) and (S, E, ...).
+
+Sub-env ``i`` (seed-major: seed ``i // E``, env ``i % E``) is seeded ``base_seed + i`` by
+``reset(seed=base_seed)``. Every backend uses SAME_STEP autoreset: when an episode ends, the step
+returns the next episode's first observation and puts the true final observation in
+``info["final_obs"]`` (mask ``info["_final_obs"]``), so there are no dead steps and truncated
+steps can bootstrap from the real final state (``next_observations`` recovers it).
+
+Backends (``make_vector_env(..., backend=...)``):
+- ``"pool"`` (default): ``EnvPool``, W worker processes each owning several envs. Besides the
+  lockstep gymnasium ``step``, it steps ready-first (``send``/``recv``, as EnvPool's async
+  mode): whichever envs are done are handed back at once, so Kuka's 25-fold step-time spread
+  (30 ms steps, 0.7 s grasps, 0.4 s resets) does not leave cores idle.
+- ``"gymnasium"``: gymnasium's ``AsyncVectorEnv`` (one process per env, lockstep), or
+  ``SyncVectorEnv`` with ``workers=1``; the baseline in ``benchmarks/env_throughput.py``.
+
+Workers start with ``spawn`` (never fork after JAX is imported).
+"""
+
+from __future__ import annotations
+
+import functools
+import multiprocessing as mp
+import traceback
+from collections.abc import Callable, Sequence
+from multiprocessing.connection import Connection, wait
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv, VectorEnv
+from gymnasium.vector.utils import batch_space, concatenate, create_empty_array
+
+BACKENDS = ("pool", "gymnasium")
+EnvFn = Callable[[], gym.Env]
+
+
+def make_env(env_id: str, env_kwargs: dict | None = None, wrappers: Sequence = ()) -> gym.Env:
+    """``gym.make(env_id, **env_kwargs)`` with ``wrappers`` applied in order (picklable)."""
+    import jaxvis.envs  # noqa: F401  (registers our ids inside spawned workers)
+
+    env = gym.make(env_id, **(env_kwargs or {}))
+    for wrapper in wrappers:
+        env = wrapper(env)
+    return env
+
+
+def make_vector_env(
+    env_id: str,
+    num_seeds: int = 1,
+    envs_per_seed: int = 1,
+    *,
+    workers: int | None = None,
+    backend: str = "pool",
+    env_kwargs: dict | None = None,
+    wrappers: Sequence = (),
+) -> VectorEnv:
+    """Builds ``num_seeds * envs_per_seed`` copies of ``env_id`` as one vector env.
+
+    Args:
+        env_id: a registered gymnasium id.
+        num_seeds, envs_per_seed: S and E; sub-envs are ordered seed-major.
+        workers: worker processes (default: one per env for "gymnasium", min(envs, cores) for
+            "pool"); 1 gives an in-process ``SyncVectorEnv`` whatever the backend.
+        backend: "pool" or "gymnasium" (see the module docstring).
+        env_kwargs: passed to ``gym.make``.
+        wrappers: picklable callables ``env -> env`` applied in order (e.g. a frame stack).
+    """
+    _check_vector_args(num_seeds, envs_per_seed, workers, backend)
+    num_envs = num_seeds * envs_per_seed
+    env_fns = [functools.partial(make_env, env_id, env_kwargs, tuple(wrappers))] * num_envs
+    if workers == 1:
+        return SyncVectorEnv(env_fns, autoreset_mode=AutoresetMode.SAME_STEP)
+    if backend == "gymnasium":
+        return AsyncVectorEnv(env_fns, context="spawn", autoreset_mode=AutoresetMode.SAME_STEP)
+    return EnvPool(env_fns, workers=workers or min(num_envs, mp.cpu_count()))
+
+
+def _check_vector_args(num_seeds: int, envs_per_seed: int, workers: int | None, backend: str):
+    for name, value in [("num_seeds", num_seeds), ("envs_per_seed", envs_per_seed)]:
+        if not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be a positive int, got {value!r}")
+    if workers is not None and (not isinstance(workers, int) or workers < 1):
+        raise ValueError(f"workers must be a positive int or None, got {workers!r}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+
+
+def unflatten_seeds(tree: Any, num_seeds: int) -> Any:
+    """Reshapes every array leaf from (S*E, ...) to (S, E, ...); inverse of ``flatten_seeds``."""
+
+    def split(x):
+        x = np.asarray(x)
+        if x.shape[0] % num_seeds:
+            raise ValueError(f"leading axis {x.shape[0]} is not a multiple of {num_seeds} seeds")
+        return x.reshape(num_seeds, x.shape[0] // num_seeds, *x.shape[1:])
+
+    return _map_arrays(split, tree)
+
+
+def flatten_seeds(tree: Any) -> Any:
+    """Reshapes every array leaf from (S, E, ...) to (S*E, ...)."""
+    return _map_arrays(lambda x: np.asarray(x).reshape(-1, *np.shape(x)[2:]), tree)
+
+
+def _map_arrays(fn: Callable, tree: Any) -> Any:
+    if isinstance(tree, dict):
+        return {key: _map_arrays(fn, value) for key, value in tree.items()}
+    if isinstance(tree, tuple | list):
+        return type(tree)(_map_arrays(fn, value) for value in tree)
+    return fn(tree)
+
+
+def next_observations(obs: np.ndarray, info: dict) -> np.ndarray:
+    """The true next observation of every sub-env under SAME_STEP autoreset.
+
+    Args:
+        obs: (N, ...) observations returned by ``step`` (first obs of a new episode where one
+            ended).
+        info: the step's vector info; ``final_obs`` (N,) objects with mask ``_final_obs``.
+
+    Returns:
+        (N, ...) array: ``final_obs[i]`` where sub-env i's episode ended, else ``obs[i]``.
+    """
+    mask = info.get("_final_obs")
+    if mask is None or not np.any(mask):
+        return obs
+    next_obs = np.array(obs, copy=True)
+    for i in np.flatnonzero(mask):
+        next_obs[i] = info["final_obs"][i]
+    return next_obs
+
+
+# -- EnvPool -------------------------------------------------------------------------------
+
+
+def _worker(conn: Connection, env_fns: dict[int, EnvFn]) -> None:
+    """Runs the envs it owns; answers each command as soon as it is done."""
+    envs = {i: fn() for i, fn in env_fns.items()}
+    try:
+        while True:
+            command, i, data = conn.recv()
+            if command == "close":
+                break
+            try:
+                conn.send(("ok", i, _serve(envs[i], command, data)))
+            except Exception:  # noqa: BLE001  (reported to the parent, which raises)
+                conn.send(("error", i, traceback.format_exc()))
+    finally:
+        for env in envs.values():
+            env.close()
+        conn.close()
+
+
+def _serve(env: gym.Env, command: str, data: Any) -> tuple:
+    if command == "reset":
+        obs, info = env.reset(**data)
+        return obs, 0.0, False, False, info
+    if command == "step":
+        obs, reward, terminated, truncated, info = env.step(data)
+        if terminated or truncated:
+            final_obs, final_info = obs, info
+            obs, info = env.reset()
+            info = {**info, "final_obs": final_obs, "final_info": final_info}
+        return obs, reward, terminated, truncated, info
+    if command == "space":
+        return env.observation_space, env.action_space, env.metadata
+    raise ValueError(f"unknown command {command!r}")
+
+
+class _InfoBatch:
+    """Batches K per-env infos with gymnasium's own rules (``VectorEnv._add_info`` sizes its
+    arrays by ``self.num_envs``, which for a ready-first batch is K, not the pool size)."""
+
+    _add_info = VectorEnv._add_info
+
+    def __init__(self, num_envs: int) -> None:
+        self.num_envs = num_envs
+
+    def stack(self, infos: Sequence[dict]) -> dict:
+        batched: dict = {}
+        for k, info in enumerate(infos):
+            batched = self._add_info(batched, info, k)
+        return batched
+
+
+class EnvPool(VectorEnv):
+    """Vector env over ``workers`` processes, env ``i`` living in worker ``i % workers``.
+
+    Lockstep use is gymnasium's ``reset``/``step``. Ready-first use::
+
+        pool.send_reset(seed=0)
+        while ...:
+            obs, reward, terminated, truncated, info, env_ids = pool.recv()
+            pool.send(policy(obs), env_ids)
+
+    ``recv`` returns every result that is ready (at least ``min_results``), each row tagged by
+    its sub-env id in ``env_ids``; each env has at most one command in flight.
+    """
+
+    def __init__(self, env_fns: Sequence[EnvFn], workers: int, context: str = "spawn") -> None:
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        self.num_envs = len(env_fns)
+        self.num_workers = min(workers, self.num_envs)
+        ctx = mp.get_context(context)
+        self._conns: list[Connection] = []
+        self._procs = []
+        for w in range(self.num_workers):
+            parent, child = ctx.Pipe()
+            owned = {i: env_fns[i] for i in range(w, self.num_envs, self.num_workers)}
+            proc = ctx.Process(target=_worker, args=(child, owned), daemon=True)
+            proc.start()
+            child.close()
+            self._conns.append(parent)
+            self._procs.append(proc)
+        self._in_flight = np.zeros(self.num_envs, bool)
+        self._closed = False
+        self._init_spaces()
+
+    def _init_spaces(self) -> None:
+        self._send_one("space", 0, None)
+        _, (obs_space, action_space, metadata) = self._recv_one()
+        self.single_observation_space, self.single_action_space = obs_space, action_space
+        self.observation_space = batch_space(obs_space, self.num_envs)
+        self.action_space = batch_space(action_space, self.num_envs)
+        self.metadata = {**metadata, "autoreset_mode": AutoresetMode.SAME_STEP}
+
+    def _send_one(self, command: str, i: int, data: Any) -> None:
+        if self._in_flight[i]:
+            raise RuntimeError(f"sub-env {i} already has a command in flight")
+        self._in_flight[i] = True
+        self._conns[i % self.num_workers].send((command, i, data))
+
+    def _recv_one(self, conn: Connection | None = None) -> tuple[int, tuple]:
+        conn = conn or self._conns[0]
+        status, i, payload = conn.recv()
+        self._in_flight[i] = False
+        if status == "error":
+            raise RuntimeError(f"sub-env {i} failed in its worker:\n{payload}")
+        return i, payload
+
+    # -- ready-first ---------------------------------------------------------------------
+
+    def send_reset(self, seed: int | None = None, options: dict | None = None) -> None:
+        """Starts a reset of every sub-env; sub-env i gets seed ``seed + i``."""
+        for i in range(self.num_envs):
+            self._send_one(
+                "reset", i, {"seed": None if seed is None else seed + i, "options": options}
+            )
+
+    def send(self, actions: np.ndarray, env_ids: Sequence[int]) -> None:
+        """Starts a step of each sub-env in ``env_ids`` with the matching row of ``actions``."""
+        for action, i in zip(actions, env_ids, strict=True):
+            self._send_one("step", int(i), action)
+
+    def recv(self, min_results: int = 1) -> tuple:
+        """Waits for at least ``min_results`` results; returns all that are ready.
+
+        Returns:
+            (obs, reward, terminated, truncated, info, env_ids) with a leading axis over the
+            returned sub-envs, ``env_ids`` (K,) int64 naming them.
+        """
+        pending = int(self._in_flight.sum())
+        if not 1 <= min_results <= pending:
+            raise ValueError(f"min_results must be in [1, {pending}] (commands in flight)")
+        results: dict[int, tuple] = {}
+        while len(results) < min_results:
+            for conn in wait(self._conns):
+                while conn.poll():
+                    i, payload = self._recv_one(conn)
+                    results[i] = payload
+        return self._batch(results)
+
+    def _batch(self, results: dict[int, tuple]) -> tuple:
+        env_ids = np.fromiter(results, np.int64, len(results))
+        obs, reward, terminated, truncated, infos = zip(*results.values(), strict=True)
+        space = self.single_observation_space
+        batch = concatenate(space, obs, create_empty_array(space, len(env_ids)))
+        info = _InfoBatch(len(env_ids)).stack(infos)
+        return (batch, np.asarray(reward, np.float64), np.asarray(terminated, bool),
+                np.asarray(truncated, bool), info, env_ids)  # fmt: skip
+
+    # -- gymnasium lockstep API ----------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self.send_reset(seed, options)
+        obs, _, _, _, info, _ = self._gather_all()
+        return obs, info
+
+    def step(self, actions):
+        self.send(actions, range(self.num_envs))
+        obs, reward, terminated, truncated, info, _ = self._gather_all()
+        return obs, reward, terminated, truncated, info
+
+    def _gather_all(self) -> tuple:
+        results: dict[int, tuple] = {}
+        while len(results) < self.num_envs:
+            for conn in wait(self._conns):
+                i, payload = self._recv_one(conn)
+                results[i] = payload
+        return self._batch(dict(sorted(results.items())))
+
+    def close_extras(self, **kwargs) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for conn in self._conns:
+            try:
+                conn.send(("close", -1, None))
+            except (BrokenPipeError, OSError):
+                pass
+        for proc in self._procs:
+            proc.join(timeout=10)
+            if proc.is_alive():
+                proc.terminate()
+        for conn in self._conns:
+            conn.close()
