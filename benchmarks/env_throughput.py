@@ -19,10 +19,10 @@ import multiprocessing as mp
 import os
 import platform
 import time
+from importlib.metadata import version
 
 import gymnasium as gym
 import numpy as np
-import pybullet
 
 import jaxvis  # noqa: F401  (registers the ids)
 from jaxvis.envs.kuka import KukaDiverseObjectEnv
@@ -170,7 +170,7 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[1, 2, 4, 8])
     args = parser.parse_args()
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
-          f"pybullet {pybullet.__version__ if hasattr(pybullet, '__version__') else '?'}, "
+          f"pybullet {version('pybullet')}, "
           f"gymnasium {gym.__version__}")  # fmt: skip
     kuka = {"straightforward reset": KukaDiverseObjectEnv(fast_reset=False),
             "fast reset": KukaDiverseObjectEnv(fast_reset=True)}  # fmt: skip
