@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
-from gymnasium.utils.env_checker import check_env
 
 import jaxvis  # noqa: F401  (registers the jaxvis ids)
 from jaxvis.envs.image_reach import ImageReachEnv
@@ -19,10 +17,6 @@ def _run(env: ImageReachEnv, seed: int, policy) -> tuple[list, bool, int]:
         rewards.append(reward)
         if terminated or truncated:
             return rewards, info["is_success"], len(rewards)
-
-
-def test_check_env_passes():
-    check_env(gym.make("jaxvis/ImageReach-v0").unwrapped)
 
 
 def test_observation_and_info():

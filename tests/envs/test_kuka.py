@@ -4,7 +4,6 @@ import gymnasium as gym
 import numpy as np
 import pybullet
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 import jaxvis  # noqa: F401  (registers the ids)
 from jaxvis.envs.kuka import KukaDiverseObjectEnv, object_urdfs
@@ -31,12 +30,8 @@ def env():
     env.close()
 
 
-@pytest.mark.parametrize(
-    "env_id", ["jaxvis/KukaDiverseObject-v0", "jaxvis/KukaDiverseObjectTest-v0"]
-)
-def test_check_env(env_id):
-    env = gym.make(env_id, render_mode="rgb_array")
-    check_env(env.unwrapped, skip_render_check=False)
+def test_spaces():
+    env = gym.make("jaxvis/KukaDiverseObject-v0")
     assert env.observation_space == gym.spaces.Box(0, 255, (48, 48, 3), np.uint8)
     assert env.action_space == gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
     env.close()

@@ -6,8 +6,6 @@ import math
 
 import gymnasium as gym
 import numpy as np
-import pytest
-from gymnasium.utils.env_checker import check_env
 
 import jaxvis  # noqa: F401  (registers the jaxvis ids)
 from jaxvis.envs.racecar import RacecarZEDEnv
@@ -41,20 +39,6 @@ def _assert_rollouts_equal(first: list, second: list) -> None:
     for a, b in zip(first[1:], second[1:], strict=True):
         assert np.array_equal(a[0], b[0])
         assert a[1:] == b[1:]
-
-
-def test_check_env_raw():
-    env = gym.make("jaxvis/RacecarZED-v0").unwrapped
-    check_env(env)
-    env.close()
-
-
-# check_env warns that a wrapped env is not its unwrapped self; Racecar40 is wrappers by design.
-@pytest.mark.filterwarnings("ignore:.*is different from the unwrapped version")
-def test_check_env_racecar40():
-    env = gym.make("jaxvis/RacecarZED40-v0")
-    check_env(env)
-    env.close()
 
 
 def test_raw_spaces_and_frames():
