@@ -195,7 +195,9 @@ class EnvPool(VectorEnv):
             pool.send(policy(obs), env_ids)
 
     ``recv`` returns every result that is ready (at least ``min_results``), each row tagged by
-    its sub-env id in ``env_ids``; each env has at most one command in flight.
+    its sub-env id in ``env_ids``; each env has at most one command in flight. An exception in
+    a sub-env is raised here as a ``RuntimeError`` with the worker's traceback; the pool is
+    then in an undefined state and should be closed.
     """
 
     def __init__(self, env_fns: Sequence[EnvFn], workers: int, context: str = "spawn") -> None:

@@ -100,7 +100,7 @@ def test_worker_errors_are_raised_in_the_parent():
     pool = make_vector_env(REACH, 1, 2, workers=2)
     try:
         pool.reset(seed=0)
-        with pytest.raises(RuntimeError, match="sub-env 0 failed"):
+        with pytest.raises(RuntimeError, match=r"sub-env [01] failed in its worker"):
             pool.step(np.array([["a", "b"], ["c", "d"]]))
     finally:
         pool.close()
