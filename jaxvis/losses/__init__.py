@@ -1,0 +1,26 @@
+"""Pure RL maths shared by the agents: returns, policy, value and temperature losses."""
+
+from jaxvis.losses.policy import (
+    clipped_surrogate,
+    clipped_surrogate_loss,
+    normalize_advantages,
+    sac_actor_loss,
+)
+from jaxvis.losses.returns import episode_discounts, gae, lambda_returns
+from jaxvis.losses.temperature import default_target_entropy, temperature_loss
+from jaxvis.losses.value import mse_loss, soft_q_target, td_target
+
+__all__ = [
+    "clipped_surrogate",
+    "clipped_surrogate_loss",
+    "default_target_entropy",
+    "episode_discounts",
+    "gae",
+    "lambda_returns",
+    "mse_loss",
+    "normalize_advantages",
+    "sac_actor_loss",
+    "soft_q_target",
+    "td_target",
+    "temperature_loss",
+]
