@@ -1,0 +1,155 @@
+"""The shared feature network (torso): conv blocks -> optional attention -> norm -> MLP.
+
+Paper Sec. III-C/D and SPEC section 2. One block is
+
+    Conv 5x5 stride 2 SAME + ReLU -> [attention + arch combine] -> norm -> [2x2 max-pool]
+
+and three blocks (16/32/32 filters) are followed by flatten and Dense 128 -> 128 -> 64 (ReLU).
+Input is ``uint8 [..., H, W, 3]`` or a frame stack ``uint8 [..., S, H, W, 3]``; it is scaled
+to ``[0, 1]`` here so images stay ``uint8`` in envs and replay.
+"""
+
+from collections.abc import Sequence
+from typing import Literal
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from jaxvis.networks.attention import SelfAttention
+from jaxvis.networks.mlp import MLP, glorot_uniform, zeros
+from jaxvis.networks.recurrent import FrameLSTM
+
+AttentionName = Literal["none", "luong", "bahdanau"]
+NormName = Literal["affine", "batch", "none"]
+
+# Keras BatchNormalization defaults, kept so `norm='affine'` equals the original's
+# inference-mode BN (moving mean 0, variance 1) and `norm='batch'` its training mode.
+KERAS_BN_EPSILON = 1e-3
+KERAS_BN_MOMENTUM = 0.99
+
+
+class ChannelAffine(nn.Module):
+    """Per-channel ``y = gamma * x / sqrt(1 + eps) + beta`` (gamma=1, beta=0 at init).
+
+    This is what the original's BatchNorm computed: it always ran in inference mode with its
+    initial statistics, so it acted as a learned scale and shift.
+    """
+
+    epsilon: float = KERAS_BN_EPSILON
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        """Maps ``[..., C]`` to ``[..., C]``."""
+        scale = self.param("scale", nn.initializers.ones, (x.shape[-1],))
+        bias = self.param("bias", zeros, (x.shape[-1],))
+        return x * (scale / jnp.sqrt(1.0 + self.epsilon)) + bias
+
+
+class ConvBlock(nn.Module):
+    """One conv block; see the module docstring. Leading axes of the input are batch axes.
+
+    Attributes:
+        filters: conv output channels.
+        attention: ``'none' | 'luong' | 'bahdanau'``.
+        arch: attention combine 0-3.
+        spatial: 2-D attention instead of row-wise.
+        norm: ``'affine'`` (original), ``'batch'`` (real batch norm) or ``'none'``.
+        pool: 2x2 max-pool with stride 2 at the end (CNN-LSTM torso).
+    """
+
+    filters: int
+    attention: AttentionName = "none"
+    arch: int = 0
+    spatial: bool = False
+    norm: NormName = "affine"
+    pool: bool = False
+
+    @nn.compact
+    def __call__(self, x: jax.Array, train: bool = False) -> jax.Array:
+        """Maps ``[..., H, W, C_in]`` to ``[..., ceil(H/2^k), ceil(W/2^k), filters]``."""
+        x = nn.Conv(
+            self.filters,
+            (5, 5),
+            strides=(2, 2),
+            padding="SAME",
+            kernel_init=glorot_uniform,
+            bias_init=zeros,
+            name="conv",
+        )(x)
+        x = nn.relu(x)
+        if self.attention != "none":
+            x = SelfAttention(self.attention, self.arch, self.spatial, name="attention")(x)
+        if self.norm == "affine":
+            x = ChannelAffine(name="norm")(x)
+        elif self.norm == "batch":
+            x = nn.BatchNorm(
+                use_running_average=not train,
+                momentum=KERAS_BN_MOMENTUM,
+                epsilon=KERAS_BN_EPSILON,
+                name="norm",
+            )(x)
+        if self.pool:
+            x = nn.max_pool(x, (2, 2), strides=(2, 2), padding="SAME")
+        return x
+
+
+class FeatureNetwork(nn.Module):
+    """Image (or frame stack) -> feature vector, shared by actor, critics and baseline.
+
+    Without LSTM, each frame goes through the conv blocks and the flattened maps of all
+    frames are concatenated (``S * h * w * C``; Kuka 1152 per frame, Racecar 800). With
+    ``lstm_units > 0`` the blocks max-pool, each frame becomes a vector and an LSTM reads the
+    frames oldest -> newest; its last output feeds the MLP.
+
+    Attributes:
+        conv_filters: filters of the conv blocks.
+        hidden: Dense widths after flatten/LSTM; the last is the feature size.
+        attention, arch, spatial, norm: see :class:`ConvBlock`.
+        frame_stack: ``S``; 1 means the input has no frame axis.
+        lstm_units: 0 for no LSTM, else the LSTM width (requires ``frame_stack > 1``).
+    """
+
+    conv_filters: Sequence[int] = (16, 32, 32)
+    hidden: Sequence[int] = (128, 128, 64)
+    attention: AttentionName = "none"
+    arch: int = 0
+    spatial: bool = False
+    norm: NormName = "affine"
+    frame_stack: int = 1
+    lstm_units: int = 0
+
+    @nn.compact
+    def __call__(self, obs: jax.Array, train: bool = False) -> jax.Array:
+        """Maps ``uint8 [..., (S,) H, W, 3]`` to ``float32 [..., hidden[-1]]``."""
+        frame_rank = 3 if self.frame_stack == 1 else 4
+        self._check_input(obs, frame_rank)
+        x = obs.astype(jnp.float32) / 255.0
+        for i, filters in enumerate(self.conv_filters):
+            x = ConvBlock(
+                filters,
+                self.attention,
+                self.arch,
+                self.spatial,
+                self.norm,
+                pool=self.lstm_units > 0,
+                name=f"block_{i}",
+            )(x, train)
+        batch_shape = obs.shape[: obs.ndim - frame_rank]
+        if self.lstm_units > 0:
+            x = x.reshape(*batch_shape, self.frame_stack, -1)
+            x = FrameLSTM(self.lstm_units, name="lstm")(x)
+        else:
+            x = x.reshape(*batch_shape, -1)
+        return MLP(self.hidden, name="mlp")(x)
+
+    def _check_input(self, obs: jax.Array, frame_rank: int) -> None:
+        """Raises ValueError on a float input (it would skip the /255) or a wrong stack size."""
+        if obs.dtype != jnp.uint8:
+            raise ValueError(f"obs must be uint8 images, got dtype {obs.dtype}")
+        if obs.ndim < frame_rank:
+            raise ValueError(f"obs must have rank >= {frame_rank}, got shape {obs.shape}")
+        if self.frame_stack > 1 and obs.shape[-4] != self.frame_stack:
+            raise ValueError(
+                f"obs frame axis (-4) has size {obs.shape[-4]}, expected {self.frame_stack}"
+            )

@@ -1,0 +1,299 @@
+"""Builds every algorithm's networks from one typed :class:`NetworkConfig`.
+
+Parameter sharing. SPEC: all algorithms share **one** feature-network parameter set between
+actor, critics and baseline (the original embedded one Keras FeatureNetwork in all of them).
+:func:`make_networks` therefore returns a :class:`Networks` bundle of pure functions over a
+single params dict::
+
+    params = {
+        'torso':       FeatureNetwork params (conv blocks, attention scales, norm, MLP),
+        'batch_stats': torso running statistics (only with norm='batch'; not trainable),
+        'actor':       GaussianActorHead params,      # if 'actor' in config.heads
+        'critic':      EnsembleQHead params [num_q, ...],  # if 'critic' in config.heads
+        'baseline':    ValueHead params,              # if 'baseline' in config.heads
+    }
+
+Heads take torso features, so a loss computes ``features`` once per image batch and feeds
+several heads; gradients reach ``params['torso']`` from whichever heads a loss uses. An agent
+that wants a target critic with the online torso (the original SAC) passes
+``{'torso': params['torso'], 'critic': target_critic}``; one that wants a target torso copies
+the subtree. Per-loss optimisers act on the same params, masked with ``optax.masked``.
+
+Goals (HER). With ``goal_conditioned`` the goal image goes through the same torso weights and
+the actor sees ``concat(f(s), f(g))``; the critics see it too iff ``critic_sees_goal``.
+"""
+
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from jaxvis.networks.cnn import FeatureNetwork
+from jaxvis.networks.heads import EnsembleQHead, GaussianActorHead, ValueHead
+
+Params = dict[str, Any]
+
+ATTENTIONS = ("none", "luong", "bahdanau")
+ARCHS = (0, 1, 2, 3)
+ATTENTION_FORMS = ("row", "spatial")
+NORMS = ("auto", "affine", "batch", "none")
+POLICIES = ("clipped_gaussian", "tanh_gaussian")
+HEADS = ("actor", "critic", "baseline")
+_WIDTH_FIELDS = (
+    "conv_filters",
+    "torso_hidden",
+    "actor_hidden",
+    "q_state_hidden",
+    "q_action_hidden",
+    "q_hidden",
+    "value_hidden",
+)
+
+
+def _check_choice(name: str, value: Any, allowed: tuple) -> None:
+    """Raises ValueError naming the field, its value and the allowed values."""
+    if value not in allowed:
+        raise ValueError(f"NetworkConfig.{name}={value!r} is not allowed; allowed: {allowed}")
+
+
+def _check_positive_int(label: str, value: Any) -> None:
+    """Raises ValueError naming ``label`` (e.g. 'NetworkConfig.num_q') unless value >= 1."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{label}={value!r} is not allowed; allowed: int >= 1")
+
+
+def _check_widths(name: str, value: Any) -> None:
+    """Raises ValueError unless ``value`` is a non-empty tuple of positive ints."""
+    ok = isinstance(value, tuple) and len(value) > 0
+    if not ok or any(isinstance(w, bool) or not isinstance(w, int) or w < 1 for w in value):
+        raise ValueError(
+            f"NetworkConfig.{name}={value!r} is not allowed; allowed: non-empty tuple of ints >= 1"
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
+class NetworkConfig:
+    """Static description of the feature network and heads (defaults: the original code)."""
+
+    # Feature network (SPEC section 2; original-code-notes 1.1-1.4).
+    attention: str = "none"  # 'none' | 'luong' | 'bahdanau' (paper Sec. III-C)
+    arch: int = 0  # attention combine 0-3 (paper Fig. 3); unused with attention='none'
+    attention_form: str = "row"  # 'row': along W per row (original); 'spatial': all H*W
+    norm: str = "auto"  # 'affine' | 'batch' | 'none'; 'auto' = affine, none with the LSTM
+    frame_stack: int = 1  # S stacked frames (paper: 7); 1 = single image input
+    use_lstm: bool = False  # CNN-LSTM torso over the S frames (needs frame_stack > 1)
+    lstm_units: int = 7  # LSTM width; 7 as the original (stack_size)
+    conv_filters: tuple[int, ...] = (16, 32, 32)  # filters of the 5x5 stride-2 conv blocks
+    torso_hidden: tuple[int, ...] = (128, 128, 64)  # Dense widths; last = feature size
+    # Heads (SPEC section 3; original-code-notes 2).
+    heads: tuple[str, ...] = HEADS  # which heads get params: 'actor', 'critic', 'baseline'
+    policy: str = "clipped_gaussian"  # PPO/IPG tanh*bound mean | 'tanh_gaussian' (SAC)
+    action_bound: float = 1.0  # symmetric action limit (both envs: 1)
+    log_std_init: float = 0.0  # initial state-independent log-std (sigma = 1)
+    actor_hidden: tuple[int, ...] = (128, 64)
+    num_q: int = 2  # Q critics in the ensemble (SAC: twin; IPG: 1)
+    q_state_hidden: tuple[int, ...] = (32, 32)  # Q state branch
+    q_action_hidden: tuple[int, ...] = (32,)  # Q action branch
+    q_hidden: tuple[int, ...] = (128, 64)  # Q layers after the concat
+    value_hidden: tuple[int, ...] = (128, 64, 32)  # V baseline
+    goal_conditioned: bool = False  # actor sees concat(f(s), f(g)) (HER)
+    critic_sees_goal: bool = True  # Q and V see the goal too (False = original)
+
+    def __post_init__(self) -> None:
+        _check_choice("attention", self.attention, ATTENTIONS)
+        _check_choice("arch", self.arch, ARCHS)
+        _check_choice("attention_form", self.attention_form, ATTENTION_FORMS)
+        _check_choice("norm", self.norm, NORMS)
+        _check_choice("policy", self.policy, POLICIES)
+        for name in ("frame_stack", "lstm_units", "num_q"):
+            _check_positive_int(f"NetworkConfig.{name}", getattr(self, name))
+        for name in _WIDTH_FIELDS:
+            _check_widths(name, getattr(self, name))
+        if not self.heads or any(h not in HEADS for h in self.heads):
+            raise ValueError(
+                f"NetworkConfig.heads={self.heads!r} is not allowed; allowed: a non-empty "
+                f"tuple of {HEADS}"
+            )
+        if self.use_lstm and self.frame_stack < 2:
+            raise ValueError(
+                f"NetworkConfig.use_lstm=True needs frame_stack >= 2, got {self.frame_stack}"
+            )
+        if not self.action_bound > 0:
+            raise ValueError(
+                f"NetworkConfig.action_bound={self.action_bound!r} is not allowed; allowed: > 0"
+            )
+
+    @property
+    def resolved_norm(self) -> str:
+        """The norm actually built: 'auto' is the original's choice for this torso."""
+        if self.norm != "auto":
+            return self.norm
+        return "none" if self.use_lstm else "affine"
+
+    @property
+    def critic_goal(self) -> bool:
+        """Whether Q and V take ``concat(f(s), f(g))``."""
+        return self.goal_conditioned and self.critic_sees_goal
+
+
+def _head_input(f_s: jax.Array, f_g: jax.Array | None, use_goal: bool, head: str) -> jax.Array:
+    """``concat(f_s, f_g)`` if the head sees the goal, else ``f_s``; both ``[..., F]``."""
+    if not use_goal:
+        return f_s
+    if f_g is None:
+        raise ValueError(f"the {head} head is goal-conditioned: pass goal features f_g")
+    return jnp.concatenate([f_s, f_g], axis=-1)
+
+
+@dataclass(frozen=True)
+class Networks:
+    """Static bundle of the linen modules plus pure functions of the shared params dict.
+
+    Build it with :func:`make_networks`. Every method is pure and jittable; ``obs`` and
+    ``goal`` are ``uint8 [..., (S,) H, W, 3]``, features ``[..., F]``, actions ``[..., A]``.
+    """
+
+    config: NetworkConfig
+    torso: FeatureNetwork
+    actor_head: GaussianActorHead
+    critic_head: EnsembleQHead
+    baseline_head: ValueHead
+
+    def init(self, key: jax.Array, obs: jax.Array, action: jax.Array) -> Params:
+        """Initialises the shared params dict (layout in the module docstring).
+
+        Args:
+            key: PRNG key.
+            obs: example observation, with or without leading batch axes.
+            action: example action ``[..., A]`` matching ``obs``' leading axes.
+        """
+        torso_key, actor_key, critic_key, baseline_key = jax.random.split(key, 4)
+        variables = self.torso.init(torso_key, obs)
+        params: Params = {"torso": variables["params"]}
+        if "batch_stats" in variables:
+            params["batch_stats"] = variables["batch_stats"]
+        f = self.torso.apply(variables, obs)
+        f_g = f if self.config.goal_conditioned else None
+        if "actor" in self.config.heads:
+            actor_in = _head_input(f, f_g, self.config.goal_conditioned, "actor")
+            params["actor"] = self.actor_head.init(actor_key, actor_in)["params"]
+        critic_in = _head_input(f, f_g, self.config.critic_goal, "critic")
+        if "critic" in self.config.heads:
+            params["critic"] = self.critic_head.init(critic_key, critic_in, action)["params"]
+        if "baseline" in self.config.heads:
+            params["baseline"] = self.baseline_head.init(baseline_key, critic_in)["params"]
+        return params
+
+    def _torso_variables(self, params: Params) -> dict[str, Any]:
+        variables = {"params": params["torso"]}
+        if "batch_stats" in params:
+            variables["batch_stats"] = params["batch_stats"]
+        return variables
+
+    def features(self, params: Params, obs: jax.Array, *, train: bool = False) -> jax.Array:
+        """Torso features ``[..., F]`` of ``obs``. ``train`` only matters with norm='batch':
+        True normalises with the batch statistics (the running ones are left unchanged; see
+        :meth:`update_batch_stats`)."""
+        variables = self._torso_variables(params)
+        if train and "batch_stats" in params:
+            return self.torso.apply(variables, obs, train=True, mutable=["batch_stats"])[0]
+        return self.torso.apply(variables, obs)
+
+    def update_batch_stats(self, params: Params, obs: jax.Array) -> Params:
+        """Returns ``params`` with the norm='batch' running statistics updated on ``obs``
+        (momentum 0.99, as Keras); identity for the other norms."""
+        if "batch_stats" not in params:
+            return params
+        variables = self._torso_variables(params)
+        _, updates = self.torso.apply(variables, obs, train=True, mutable=["batch_stats"])
+        return {**params, "batch_stats": updates["batch_stats"]}
+
+    def attention_scores(self, params: Params, obs: jax.Array) -> tuple[jax.Array, ...]:
+        """Post-softmax attention weights of every conv block, first block first.
+
+        Row-wise: ``[..., (S,) h_k, w_k, w_k]`` per block ``k``; spatial:
+        ``[..., (S,) h_k*w_k, h_k*w_k]``. Empty with ``attention='none'``.
+        """
+        _, state = self.torso.apply(self._torso_variables(params), obs, mutable=["intermediates"])
+        blocks = state.get("intermediates", {})
+        names = sorted(blocks, key=lambda name: int(name.split("_")[-1]))
+        return tuple(blocks[name]["attention"]["scores"][0] for name in names)
+
+    def trainable_mask(self, params: Params) -> Params:
+        """Boolean pytree like ``params``: False on ``batch_stats`` (for ``optax.masked``)."""
+        return {k: jax.tree.map(lambda _, k=k: k != "batch_stats", v) for k, v in params.items()}
+
+    def actor_apply(
+        self, params: Params, f_s: jax.Array, f_g: jax.Array | None = None
+    ) -> tuple[jax.Array, jax.Array]:
+        """``(mean, log_std)`` ``[..., A]`` from state (and goal) features; ``f_g`` is
+        ignored unless ``config.goal_conditioned``.
+
+        For ``policy='clipped_gaussian'`` the mean is ``bound * tanh(.)``; for
+        ``'tanh_gaussian'`` it is the pre-tanh mean (see ``distributions``).
+        """
+        x = _head_input(f_s, f_g, self.config.goal_conditioned, "actor")
+        return self.actor_head.apply({"params": params["actor"]}, x)
+
+    def q_apply(
+        self, params: Params, f_s: jax.Array, action: jax.Array, f_g: jax.Array | None = None
+    ) -> jax.Array:
+        """Q-values ``[..., num_q]``; ``f_g`` is ignored unless ``config.critic_goal``."""
+        x = _head_input(f_s, f_g, self.config.critic_goal, "critic")
+        return self.critic_head.apply({"params": params["critic"]}, x, action)
+
+    def value_apply(
+        self, params: Params, f_s: jax.Array, f_g: jax.Array | None = None
+    ) -> jax.Array:
+        """Baseline values ``[...]``; ``f_g`` is ignored unless ``config.critic_goal``."""
+        x = _head_input(f_s, f_g, self.config.critic_goal, "baseline")
+        return self.baseline_head.apply({"params": params["baseline"]}, x)
+
+    def _goal_features(self, params: Params, goal: jax.Array | None) -> jax.Array | None:
+        return None if goal is None else self.features(params, goal)
+
+    def actor(
+        self, params: Params, obs: jax.Array, goal: jax.Array | None = None
+    ) -> tuple[jax.Array, jax.Array]:
+        """:meth:`actor_apply` on images: ``(mean, log_std)`` ``[..., A]``."""
+        f_s = self.features(params, obs)
+        return self.actor_apply(params, f_s, self._goal_features(params, goal))
+
+    def q(
+        self, params: Params, obs: jax.Array, action: jax.Array, goal: jax.Array | None = None
+    ) -> jax.Array:
+        """:meth:`q_apply` on images: ``[..., num_q]``."""
+        f_g = self._goal_features(params, goal) if self.config.critic_goal else None
+        return self.q_apply(params, self.features(params, obs), action, f_g)
+
+    def value(self, params: Params, obs: jax.Array, goal: jax.Array | None = None) -> jax.Array:
+        """:meth:`value_apply` on images: ``[...]``."""
+        f_g = self._goal_features(params, goal) if self.config.critic_goal else None
+        return self.value_apply(params, self.features(params, obs), f_g)
+
+
+def make_networks(config: NetworkConfig, action_dim: int) -> Networks:
+    """Builds the torso and heads described by ``config`` for ``action_dim`` actions."""
+    _check_positive_int("make_networks action_dim", action_dim)
+    torso = FeatureNetwork(
+        conv_filters=config.conv_filters,
+        hidden=config.torso_hidden,
+        attention=config.attention,
+        arch=config.arch,
+        spatial=config.attention_form == "spatial",
+        norm=config.resolved_norm,
+        frame_stack=config.frame_stack,
+        lstm_units=config.lstm_units if config.use_lstm else 0,
+    )
+    actor = GaussianActorHead(
+        action_dim=action_dim,
+        hidden=config.actor_hidden,
+        squash_mean=config.policy == "clipped_gaussian",
+        action_bound=config.action_bound,
+        log_std_init=config.log_std_init,
+    )
+    critic = EnsembleQHead(
+        config.num_q, config.q_state_hidden, config.q_action_hidden, config.q_hidden
+    )
+    return Networks(config, torso, actor, critic, ValueHead(config.value_hidden))

@@ -1,0 +1,120 @@
+"""Torso shapes, flatten sizes, parameter counts and the CNN-LSTM recurrence."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxvis.networks import FeatureNetwork, KerasLSTMCell
+
+KUKA = (48, 48, 3)
+RACECAR = (40, 40, 3)
+
+
+def _count(tree) -> int:
+    return sum(int(np.prod(leaf.shape)) for leaf in jax.tree.leaves(tree))
+
+
+def _init_apply(net: FeatureNetwork, obs: np.ndarray):
+    variables = net.init(jax.random.key(0), obs)
+    return variables["params"], net.apply(variables, obs)
+
+
+@pytest.mark.parametrize(("frame", "flat"), [(KUKA, 1152), (RACECAR, 800)])
+def test_single_frame_shapes(images, frame, flat):
+    params, feat = _init_apply(FeatureNetwork(), images((2, *frame)))
+    assert feat.shape == (2, 64) and feat.dtype == jnp.float32
+    assert params["mlp"]["dense_0"]["kernel"].shape == (flat, 128)
+
+
+@pytest.mark.parametrize(("frame", "flat"), [(KUKA, 1152), (RACECAR, 800)])
+def test_stack_without_lstm_concatenates_frames(images, frame, flat):
+    params, feat = _init_apply(FeatureNetwork(frame_stack=7), images((2, 7, *frame)))
+    assert feat.shape == (2, 64)
+    assert params["mlp"]["dense_0"]["kernel"].shape == (7 * flat, 128)
+
+
+@pytest.mark.parametrize("frame", [KUKA, RACECAR])
+def test_stack_with_lstm(images, frame):
+    # 48 -> conv 24 -> pool 12 -> 6 -> 3 -> 2 -> 1; 40 -> 20 -> 10 -> 5 -> 3 -> 2 -> 1.
+    net = FeatureNetwork(frame_stack=7, lstm_units=7, norm="none")
+    params, feat = _init_apply(net, images((2, 7, *frame)))
+    assert feat.shape == (2, 64)
+    assert params["lstm"]["cell"]["input"]["kernel"].shape == (32, 28)
+    assert params["mlp"]["dense_0"]["kernel"].shape == (7, 128)
+
+
+def test_unbatched_and_multi_batch_axes(images):
+    net = FeatureNetwork()
+    obs = images((2, 3, *KUKA))
+    variables = net.init(jax.random.key(0), obs[0, 0])
+    batched = net.apply(variables, obs)
+    assert batched.shape == (2, 3, 64)
+    np.testing.assert_allclose(net.apply(variables, obs[1, 2]), batched[1, 2], atol=1e-5)
+
+
+def test_default_parameter_count(kuka_obs):
+    conv = (5 * 5 * 3 * 16 + 16) + (5 * 5 * 16 * 32 + 32) + (5 * 5 * 32 * 32 + 32)  # 39680
+    affine = 2 * (16 + 32 + 32)  # gamma and beta per channel: 160
+    dense = (1152 * 128 + 128) + (128 * 128 + 128) + (128 * 64 + 64)  # 172352
+    assert conv + affine + dense == 212192
+    params, _ = _init_apply(FeatureNetwork(), kuka_obs)
+    assert _count(params) == 212192
+
+
+def test_lstm_parameter_count(kuka_stack):
+    conv = 1216 + 12832 + 25632
+    lstm = 4 * (32 * 7 + 7 * 7 + 7)  # Keras: kernel, recurrent kernel, bias
+    dense = (7 * 128 + 128) + (128 * 128 + 128) + (128 * 64 + 64)
+    params, _ = _init_apply(FeatureNetwork(frame_stack=7, lstm_units=7, norm="none"), kuka_stack)
+    assert _count(params) == conv + lstm + dense
+
+
+def test_rejects_float_and_wrong_stack(kuka_obs, kuka_stack):
+    net = FeatureNetwork(frame_stack=7)
+    with pytest.raises(ValueError, match="uint8"):
+        net.init(jax.random.key(0), kuka_stack.astype(np.float32))
+    with pytest.raises(ValueError, match="expected 7"):
+        net.init(jax.random.key(0), kuka_stack[:, :5])
+    with pytest.raises(ValueError, match="rank"):
+        FeatureNetwork().init(jax.random.key(0), kuka_obs[0, 0])
+
+
+def _np_keras_lstm(frames, kernel, recurrent, bias):
+    """Keras LSTM (activation relu, gates i f c o) in float64 over ``[S, D]``, last output."""
+    units = recurrent.shape[0]
+    c = np.zeros(units)
+    h = np.zeros(units)
+    sigmoid = lambda z: 1.0 / (1.0 + np.exp(-z))  # noqa: E731
+    for x in frames:  # oldest -> newest
+        z = x @ kernel + h @ recurrent + bias
+        i, f, g, o = np.split(z, 4)
+        c = sigmoid(f) * c + sigmoid(i) * np.maximum(g, 0.0)
+        h = sigmoid(o) * np.maximum(c, 0.0)
+    return h
+
+
+def test_lstm_reads_frames_oldest_first():
+    from jaxvis.networks import FrameLSTM
+
+    frames = np.random.default_rng(0).normal(size=(2, 7, 32)).astype(np.float32)
+    module = FrameLSTM(units=7)
+    params = module.init(jax.random.key(1), frames)["params"]["cell"]
+    out = module.apply({"params": {"cell": params}}, frames)
+    k, u = params["input"]["kernel"], params["recurrent"]["kernel"]
+    b = params["recurrent"]["bias"]
+    np.testing.assert_allclose(b, [0] * 7 + [1] * 7 + [0] * 14)  # unit forget bias
+    np.testing.assert_allclose(np.asarray(u) @ np.asarray(u).T, np.eye(7), atol=1e-5)
+    for n in range(2):
+        ref = _np_keras_lstm(frames[n].astype(np.float64), *map(np.asarray, (k, u, b)))
+        np.testing.assert_allclose(out[n], ref, rtol=1e-5, atol=1e-6)
+    assert KerasLSTMCell(7).num_feature_axes == 1
+
+
+def test_batch_norm_option(kuka_obs):
+    net = FeatureNetwork(norm="batch")
+    variables = net.init(jax.random.key(0), kuka_obs)
+    assert set(variables) == {"params", "batch_stats"}
+    _, updates = net.apply(variables, kuka_obs, train=True, mutable=["batch_stats"])
+    mean = updates["batch_stats"]["block_0"]["norm"]["mean"]
+    assert np.all(np.isfinite(mean)) and np.any(mean != 0)
