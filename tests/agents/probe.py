@@ -1,0 +1,69 @@
+"""A minimal host loop on the cheap ImageReach task, for the agents' learning tests.
+
+Not the training harness (that is ``jaxvis/training``): just enough to collect time-major
+rollouts and to score a deterministic policy.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax
+import numpy as np
+
+from jaxvis.envs.vector import make_vector_env, next_observations
+from jaxvis.types import Transition
+
+REACH = "jaxvis/ImageReach-v0"
+
+
+def make_reach_env(num_envs: int, env_kwargs: dict | None = None):
+    """``num_envs`` ImageReach copies in-process (a ``SyncVectorEnv``)."""
+    return make_vector_env(REACH, 1, num_envs, workers=1, env_kwargs=env_kwargs)
+
+
+class Collector:
+    """Steps a vector env with a jitted ``act`` and returns ``Transition [T, E]`` rollouts."""
+
+    def __init__(self, env, act: Callable, seed: int) -> None:
+        self.env, self.act = env, jax.jit(act, static_argnames="deterministic")
+        self.obs, _ = env.reset(seed=seed)
+        self.returns = np.zeros(env.num_envs)
+        self.finished: list[float] = []  # returns of finished episodes, in order
+
+    def collect(self, state, key: jax.Array, steps: int) -> tuple[Transition, jax.Array]:
+        rows = []
+        for _ in range(steps):
+            key, act_key = jax.random.split(key)
+            action, _ = self.act(state, self.obs, act_key)
+            action = np.asarray(action)
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            next_obs = next_observations(obs, info)
+            reward = reward.astype(np.float32)
+            rows.append(Transition(self.obs, action, reward, next_obs, terminated, truncated))
+            self._count(reward, terminated | truncated)
+            self.obs = obs
+        return Transition(*(np.stack(field) for field in zip(*rows, strict=True))), key
+
+    def _count(self, reward: np.ndarray, done: np.ndarray) -> None:
+        self.returns += reward
+        for i in np.flatnonzero(done):
+            self.finished.append(float(self.returns[i]))
+            self.returns[i] = 0.0
+
+
+def success_rate(agent, state, episodes: int = 50, seed: int = 10_000, num_envs: int = 10) -> float:
+    """Fraction of ``episodes`` the deterministic policy reaches the target (reward 1)."""
+    env = make_reach_env(num_envs)
+    act = jax.jit(agent.act, static_argnames="deterministic")
+    obs, _ = env.reset(seed=seed)
+    returns, outcomes, key = np.zeros(num_envs), [], jax.random.key(0)
+    while len(outcomes) < episodes:
+        action, _ = act(state, obs, key, deterministic=True)
+        obs, reward, terminated, truncated, _ = env.step(np.asarray(action))
+        returns += reward
+        for i in np.flatnonzero(terminated | truncated):
+            outcomes.append(returns[i] >= 1.0)
+            returns[i] = 0.0
+    env.close()
+    return float(np.mean(outcomes[:episodes]))
