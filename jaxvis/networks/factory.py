@@ -31,8 +31,7 @@ import jax.numpy as jnp
 
 from jaxvis.networks.cnn import FeatureNetwork
 from jaxvis.networks.heads import EnsembleQHead, GaussianActorHead, ValueHead
-
-Params = dict[str, Any]
+from jaxvis.types import Params
 
 ATTENTIONS = ("none", "luong", "bahdanau")
 ARCHS = (0, 1, 2, 3)
