@@ -1,125 +1,429 @@
-"""A pure, fixed-capacity replay buffer over a pytree of arrays (flashbax-style functions).
+"""A pure replay buffer of ``E`` env streams that stores every image frame once.
 
-``init`` allocates every leaf as ``[capacity, ...]`` from one example transition, ``add``
-writes a batch ``[N, ...]`` at the insert index with circular overwrite of the oldest slots,
-and ``sample`` draws uniformly (with replacement) from the filled slots. All functions are
-pure and jittable; ``make_buffer`` binds the static sizes into a :class:`Buffer`.
+Layout. The buffer holds ``E`` parallel streams (stream ``e`` = env ``e``), each with a ring of
+``C = ceil(capacity / E)`` transition slots and a ring of ``N`` frame slots. A *frame* is the
+newest image of an observation: ``obs[-1]`` of a host ``FrameStack`` observation ``(F, H, W,
+C)`` or the whole observation otherwise (an unstacked ``(H, W, C)`` image or a float vector,
+which therefore needs no special case). Frames carry absolute indices per stream (frame ``f``
+lives in slot ``f % N``), and each transition stores the absolute indices of its observation's
+frames (``[F]`` for stacks) instead of pixels.
 
-The stored pytree is whatever the caller adds (e.g. a ``Transition`` with ``uint8`` frames),
-so later extensions stay inside this design: per-slot episode bookkeeping for HER (episode
-id, start, length) is a few more leaves, and storing each frame once (``obs`` and
-``next_obs`` sharing one frame array) is a change to the stored tree and to ``sample``'s
-gather, not to the state's shape. Neither is implemented yet.
+Adding one step of ``E`` envs (:func:`add`) writes, per stream, the newest frame of
+``next_obs`` and, only where an episode starts, the newest frame of ``obs`` too: otherwise
+``obs`` is the previous step's ``next_obs``, already stored. So an episode of ``L`` steps
+costs ``L + 1`` frames (its first observation plus ``L`` next observations, the last one
+being the episode's true final frame) however large ``F`` is. An episode starts after a step
+flagged ``terminated`` or ``truncated``, at the first add, and wherever ``obs``'s newest frame
+differs from the last stored frame (a run resumed on freshly reset envs): the buffer never
+stitches frames across such a break.
+
+Stacks are rebuilt from indices exactly as ``FrameStack`` builds them: at an episode start all
+``F`` slots point at the first frame, and every step drops the oldest index and appends the
+new one, so the indices are those of the last ``F`` frames clamped at the episode's first.
+
+Sampling (:func:`sample`) is uniform with replacement over *sampleable* transitions: those still
+in the transition ring whose oldest frame is still in the frame ring (the stack indices never
+decrease, so that test covers the whole stack and the next frame). A transition whose frames
+were overwritten is never sampled, hence wrap-around drops the oldest and no sample mixes two
+episodes' frames.
+
+Frame-ring sizing: ``N = C + ceil(extra_frames * C) + F``. The last ``C`` adds write ``C``
+frames plus one per episode start among them, and the oldest kept transition may reach ``F``
+frames further back (its stack history and own obs frame). So every kept transition stays
+sampleable while the kept episodes average at least ``1 / extra_frames`` steps (4 at the
+default 0.25; Kuka's average about 8, SPEC's 128 episodes per 1024-step season); with
+shorter episodes the oldest kept transitions become unsampleable a little before the transition
+ring overwrites them. :func:`size` counts the sampleable ones. For 20000 Kuka transitions
+(48x48x3, stack 7) the state is about 174 MB, against 1.9 GB for both stacks per transition.
+
+Episode bookkeeping (for HER): each transition keeps its stream-local ``episode_id`` and its
+position ``episode_step`` in that episode, and a per-stream table indexed by
+``episode_id % C`` keeps how many transitions each episode has stored so far (an unfinished
+episode's count grows). Kept transitions span fewer than ``C`` consecutive episode ids, so the
+table never aliases. See :class:`EpisodeInfo` for how to reach an episode's later transitions.
+
+All functions are pure and jittable; donate the state in the jitted caller so that ``add``
+updates the frame ring in place. ``make_buffer`` binds the static sizes into a :class:`Buffer`.
 """
 
 import dataclasses
 import functools
+import math
 from collections.abc import Callable
+from typing import NamedTuple
 
 import chex
 import flax.struct
 import jax
 import jax.numpy as jnp
 
-DEFAULT_CAPACITY = 20000  # replay capacity of the paper's code
+from jaxvis.types import PRNGKey, Transition
+
+DEFAULT_CAPACITY = 20000  # replay capacity of the paper's code (transitions, all streams)
+DEFAULT_EXTRA_FRAMES = 0.25  # frame slots per transition slot for episodes' extra frames
 
 
 @flax.struct.dataclass
 class BufferState:
-    """Buffer contents and cursors (arrays only).
+    """Frame rings, per-transition records and stream cursors (arrays only).
+
+    ``E`` streams, ``C`` transition slots and ``N`` frame slots per stream, ``F`` stack size
+    (the trailing ``F`` axes are absent for unstacked observations).
 
     Attributes:
-        data: pytree whose leaves are ``[capacity, ...]``, dtypes as in the example.
-        insert_index: int32 scalar, the slot the next added item goes to.
-        size: int32 scalar, number of filled slots, at most ``capacity``.
+        frames: obs dtype ``[E, N, *frame_shape]``; absolute frame ``f`` is in slot ``f % N``.
+        frame_count: int32 ``[E]``, frames written per stream so far.
+        obs_frames: int32 ``[E, C(, F)]``, absolute frame indices of each transition's obs.
+        action: ``[E, C, *action_shape]``, as added.
+        reward: ``[E, C]``, as added.
+        terminated: bool ``[E, C]``.
+        truncated: bool ``[E, C]``.
+        episode_id: int32 ``[E, C]``, stream-local episode counter of each transition.
+        episode_step: int32 ``[E, C]``, position of each transition in its episode (0 first).
+        episode_length: int32 ``[E, C]``, transitions stored so far by episode ``i`` at
+            ``[e, i % C]``.
+        current_episode: int32 ``[E]``, the episode the next add continues or starts.
+        current_step: int32 ``[E]``, its next position; 0 means the next add starts it.
+        step_count: int32 scalar, adds so far (transition ``t`` is in slot ``t % C``).
     """
 
-    data: chex.ArrayTree
-    insert_index: jax.Array
-    size: jax.Array
+    frames: jax.Array
+    frame_count: jax.Array
+    obs_frames: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    terminated: jax.Array
+    truncated: jax.Array
+    episode_id: jax.Array
+    episode_step: jax.Array
+    episode_length: jax.Array
+    current_episode: jax.Array
+    current_step: jax.Array
+    step_count: jax.Array
 
 
-def _capacity(state: BufferState) -> int:
-    return jax.tree_util.tree_leaves(state.data)[0].shape[0]
+class EpisodeInfo(NamedTuple):
+    """Where sampled transitions sit in their episodes, all int32 ``[B]``.
 
+    The transition at position ``k`` (``step <= k < length``) of the same episode is in the
+    same stream at slot ``(slot + k - step) % C``; all of them are sampleable whenever the
+    transition at ``slot`` is, since later transitions' frames are newer.
 
-def init(example: chex.ArrayTree, capacity: int = DEFAULT_CAPACITY) -> BufferState:
-    """An empty buffer for items shaped like ``example`` (one item, no batch axis).
-
-    Raises:
-        ValueError: if ``capacity`` is not positive.
+    Attributes:
+        stream: env stream of the transition.
+        slot: its slot in the stream's transition ring.
+        episode_id: stream-local episode counter (unique per stream, not across streams).
+        step: position in the episode, 0 for the episode's first transition.
+        length: transitions the episode has stored so far (its length ``L`` once it ended).
     """
-    if capacity < 1:
-        raise ValueError(f"capacity must be positive, got {capacity}")
-    data = jax.tree.map(
-        lambda x: jnp.zeros((capacity, *jnp.shape(x)), jnp.asarray(x).dtype), example
+
+    stream: jax.Array
+    slot: jax.Array
+    episode_id: jax.Array
+    step: jax.Array
+    length: jax.Array
+
+
+def _is_stacked(obs_shape: tuple[int, ...], dtype: jnp.dtype) -> bool:
+    """Whether one observation of this shape and dtype is a host frame stack (F, H, W, C)."""
+    return dtype == jnp.uint8 and len(obs_shape) == 4
+
+
+def _slots(state: BufferState) -> tuple[int, int]:
+    """(transition slots ``C``, frame slots ``N``) per stream."""
+    return state.episode_id.shape[1], state.frames.shape[1]
+
+
+def _stacked(state: BufferState) -> bool:
+    return state.obs_frames.ndim == 3
+
+
+def _push(stack: jax.Array, index: jax.Array) -> jax.Array:
+    """FrameStack's step on frame indices: drop the oldest, append ``index`` ([...] -> [..., F]).
+
+    For unstacked observations (``stack`` of the same rank as ``index``) the result is ``index``.
+    """
+    if stack.ndim == index.ndim:
+        return index
+    return jnp.concatenate([stack[..., 1:], index[..., None]], axis=-1)
+
+
+def _newest_index(stack: jax.Array, batch_rank: int) -> jax.Array:
+    """The newest frame index of each stack ``[..., (F)]`` with ``batch_rank`` leading axes."""
+    return stack[..., -1] if stack.ndim > batch_rank else stack
+
+
+def _check_sizes(capacity: int, num_envs: int, extra_frames: float) -> None:
+    if num_envs < 1:
+        raise ValueError(f"num_envs must be positive, got {num_envs}")
+    if capacity < num_envs:
+        raise ValueError(f"capacity must be at least num_envs={num_envs}, got {capacity}")
+    if extra_frames < 0:
+        raise ValueError(f"extra_frames must be non-negative, got {extra_frames}")
+
+
+def _check_example(example: Transition) -> None:
+    if not isinstance(example, Transition):
+        raise ValueError(f"example must be a Transition, got {type(example).__name__}")
+    obs, next_obs = jnp.asarray(example.obs), jnp.asarray(example.next_obs)
+    if obs.shape != next_obs.shape or obs.dtype != next_obs.dtype:
+        raise ValueError(
+            f"example obs {obs.dtype}{obs.shape} and next_obs {next_obs.dtype}"
+            f"{next_obs.shape} must match"
+        )
+    for name in ("reward", "terminated", "truncated"):
+        if jnp.ndim(getattr(example, name)) != 0:
+            raise ValueError(f"example {name} must be a scalar (one transition, no env axis)")
+
+
+def _check_batch(state: BufferState, batch: Transition) -> None:
+    if not isinstance(batch, Transition):
+        raise ValueError(f"batch must be a Transition, got {type(batch).__name__}")
+    num_envs = state.frame_count.shape[0]
+    stack_shape = state.obs_frames.shape[2:]
+    chex.assert_shape(
+        [batch.obs, batch.next_obs], (num_envs, *stack_shape, *state.frames.shape[2:])
     )
-    zero = jnp.zeros((), jnp.int32)
-    return BufferState(data=data, insert_index=zero, size=zero)
+    chex.assert_shape(batch.action, (num_envs, *state.action.shape[2:]))
+    chex.assert_shape([batch.reward, batch.terminated, batch.truncated], (num_envs,))
+    fields = (batch.obs, batch.next_obs, batch.action, batch.reward, batch.terminated)
+    stored = (state.frames, state.frames, state.action, state.reward, state.terminated)
+    chex.assert_type([*fields, batch.truncated], [x.dtype for x in (*stored, state.truncated)])
 
 
-def add(state: BufferState, batch: chex.ArrayTree) -> BufferState:
-    """Writes ``batch`` (leaves ``[N, ...]``, ``N <= capacity``) over the oldest slots.
+def _zero_rows(x: jax.Array, num_envs: int, slots: int) -> jax.Array:
+    """Zeros ``[num_envs, slots, *x.shape]`` of ``x``'s dtype."""
+    x = jnp.asarray(x)
+    return jnp.zeros((num_envs, slots, *x.shape), x.dtype)
+
+
+def init(
+    example: Transition,
+    capacity: int = DEFAULT_CAPACITY,
+    num_envs: int = 1,
+    extra_frames: float = DEFAULT_EXTRA_FRAMES,
+) -> BufferState:
+    """An empty buffer of ``num_envs`` streams for transitions shaped like ``example``.
+
+    Args:
+        example: one ``Transition`` without an env axis (only shapes and dtypes are used).
+            ``uint8 [F, H, W, C]`` observations are frame stacks; any other observation
+            (``uint8 [H, W, C]``, a float vector) is one frame.
+        capacity: transitions kept over all streams; each stream keeps
+            ``ceil(capacity / num_envs)``.
+        num_envs: ``E``, the env streams that every :func:`add` carries.
+        extra_frames: frame-ring slots per transition slot beyond one, for the extra frame
+            every episode stores (module docstring, "Frame-ring sizing").
 
     Raises:
-        ValueError: if ``N`` exceeds the capacity (the writes would collide).
+        ValueError: for a non-positive ``num_envs``, ``capacity < num_envs``, negative
+            ``extra_frames``, or an example that is not one transition.
     """
-    chex.assert_trees_all_equal_dtypes(state.data, batch)
-    capacity = _capacity(state)
-    num_items = jax.tree_util.tree_leaves(batch)[0].shape[0]
-    if num_items > capacity:
-        raise ValueError(f"cannot add {num_items} items to a buffer of capacity {capacity}")
-    chex.assert_tree_shape_prefix(batch, (num_items,))
-    indices = (state.insert_index + jnp.arange(num_items, dtype=jnp.int32)) % capacity
-    data = jax.tree.map(lambda store, x: store.at[indices].set(x), state.data, batch)
+    _check_sizes(capacity, num_envs, extra_frames)
+    _check_example(example)
+    obs = jnp.asarray(example.obs)
+    stacked = _is_stacked(obs.shape, obs.dtype)
+    stack_shape, frame_shape = (obs.shape[:1], obs.shape[1:]) if stacked else ((), obs.shape)
+    slots = -(-capacity // num_envs)
+    # Per-episode extra frames, plus the oldest kept transition's stack history and obs frame.
+    frame_slots = slots + math.ceil(extra_frames * slots) + (obs.shape[0] if stacked else 1)
+    counters = jnp.zeros((num_envs, slots), jnp.int32)
+    per_env = jnp.zeros((num_envs,), jnp.int32)
     return BufferState(
-        data=data,
-        insert_index=(state.insert_index + num_items) % capacity,
-        size=jnp.minimum(state.size + num_items, capacity).astype(jnp.int32),
+        frames=jnp.zeros((num_envs, frame_slots, *frame_shape), obs.dtype),
+        frame_count=per_env,
+        obs_frames=jnp.zeros((num_envs, slots, *stack_shape), jnp.int32),
+        action=_zero_rows(example.action, num_envs, slots),
+        reward=_zero_rows(example.reward, num_envs, slots),
+        terminated=_zero_rows(example.terminated, num_envs, slots),
+        truncated=_zero_rows(example.truncated, num_envs, slots),
+        episode_id=counters,
+        episode_step=counters,
+        episode_length=counters,
+        current_episode=per_env,
+        current_step=per_env,
+        step_count=jnp.zeros((), jnp.int32),
     )
 
 
-def sample(state: BufferState, key: jax.Array, batch_size: int) -> chex.ArrayTree:
-    """``batch_size`` items drawn uniformly with replacement from the filled slots.
+def _episode_starts(state: BufferState, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Which streams start an episode with this step (bool ``[E]``), and its episode ids."""
+    _, frame_slots = _slots(state)
+    streams = jnp.arange(state.frame_count.shape[0])
+    last = state.frames[streams, (state.frame_count - 1) % frame_slots]
+    newest = obs[:, -1] if _stacked(state) else obs
+    continues = jnp.all((newest == last).reshape(newest.shape[0], -1), axis=1)
+    running = state.current_step > 0
+    # A running episode whose obs is not the last stored frame was cut without a flag (envs
+    # reset on resume): open a new episode rather than stitch frames across the break.
+    broken = running & ~continues
+    return ~running | broken, state.current_episode + broken.astype(jnp.int32)
 
-    The filled slots are always ``0 .. size - 1``. Sampling an empty buffer returns slot 0's
-    zeros; guard with :func:`can_sample`.
+
+def _write_frames(
+    state: BufferState, batch: Transition, start: jax.Array
+) -> tuple[BufferState, jax.Array]:
+    """Stores next_obs's newest frame, and obs's where ``start``; returns obs's frame indices."""
+    slots, frame_slots = _slots(state)
+    stacked = _stacked(state)
+    streams = jnp.arange(start.shape[0])
+    count, starts = state.frame_count, start.astype(jnp.int32)
+    # Without a start obs's frame is already stored (as frame count - 1); writing it anyway
+    # lands in the slot that next_obs's frame overwrites just after, keeping shapes fixed.
+    frames = state.frames.at[streams, count % frame_slots].set(
+        batch.obs[:, -1] if stacked else batch.obs
+    )
+    obs_index = count - 1 + starts
+    frames = frames.at[streams, (obs_index + 1) % frame_slots].set(
+        batch.next_obs[:, -1] if stacked else batch.next_obs
+    )
+    previous = state.obs_frames[:, (state.step_count - 1) % slots]
+    # At a start every stack slot repeats the first frame, as FrameStack pads.
+    fresh = jnp.broadcast_to(obs_index[:, None], previous.shape) if stacked else obs_index
+    start_rows = start[:, None] if stacked else start
+    obs_frames = jnp.where(start_rows, fresh, _push(previous, obs_index))
+    return state.replace(frames=frames, frame_count=count + 1 + starts), obs_frames
+
+
+def add(state: BufferState, batch: Transition) -> BufferState:
+    """Appends one env step of all ``E`` streams, overwriting each stream's oldest when full.
+
+    Args:
+        state: the buffer.
+        batch: ``Transition`` with leading axis ``[E]``: row ``e`` always from env ``e`` and
+            successive adds in time order, ``next_obs`` the true next observation (the final
+            one where ``terminated | truncated``). Dtypes and shapes as in ``init``'s example.
+
+    Returns:
+        The buffer with the step appended.
     """
-    indices = jax.random.randint(key, (batch_size,), 0, jnp.maximum(state.size, 1))
-    return jax.tree.map(lambda store: store[indices], state.data)
+    _check_batch(state, batch)
+    slots, _ = _slots(state)
+    start, episode = _episode_starts(state, batch.obs)
+    state, obs_frames = _write_frames(state, batch, start)
+    step = jnp.where(start, 0, state.current_step)
+    rows = {
+        "obs_frames": obs_frames,
+        "action": batch.action,
+        "reward": batch.reward,
+        "terminated": batch.terminated,
+        "truncated": batch.truncated,
+        "episode_id": episode,
+        "episode_step": step,
+    }
+    slot = state.step_count % slots
+    state = state.replace(**{k: getattr(state, k).at[:, slot].set(v) for k, v in rows.items()})
+    ended = batch.terminated | batch.truncated
+    streams = jnp.arange(start.shape[0])
+    return state.replace(
+        episode_length=state.episode_length.at[streams, episode % slots].set(step + 1),
+        current_episode=jnp.where(ended, episode + 1, episode),
+        current_step=jnp.where(ended, 0, step + 1),
+        step_count=state.step_count + 1,
+    )
+
+
+def sampleable(state: BufferState) -> jax.Array:
+    """Bool ``[E, C]``: the slot holds a transition whose frames are all still stored."""
+    slots, frame_slots = _slots(state)
+    written = jnp.arange(slots) < state.step_count
+    oldest = state.obs_frames[..., 0] if _stacked(state) else state.obs_frames
+    return written & (oldest >= (state.frame_count - frame_slots)[:, None])
+
+
+def size(state: BufferState) -> jax.Array:
+    """Int32 scalar: the number of sampleable transitions over all streams."""
+    return jnp.sum(sampleable(state), dtype=jnp.int32)
 
 
 def can_sample(state: BufferState, min_size: int) -> jax.Array:
-    """Bool scalar: at least ``min_size`` items have been stored."""
-    return state.size >= min_size
+    """Bool scalar: at least ``min_size`` transitions are sampleable."""
+    return size(state) >= min_size
+
+
+def sample_indices(
+    state: BufferState, key: PRNGKey, batch_size: int
+) -> tuple[jax.Array, jax.Array]:
+    """(stream, slot), int32 ``[batch_size]`` each, uniform with replacement over sampleable.
+
+    The ``r``-th sampleable slot (row-major over ``[E, C]``) is the first whose running count
+    of sampleable slots exceeds ``r``. An empty buffer gives the last slot; guard with
+    :func:`can_sample`.
+    """
+    mask = sampleable(state).reshape(-1)
+    running = jnp.cumsum(mask, dtype=jnp.int32)
+    draws = jax.random.randint(key, (batch_size,), 0, jnp.maximum(running[-1], 1))
+    flat = jnp.minimum(jnp.searchsorted(running, draws, side="right"), mask.size - 1)
+    slots, _ = _slots(state)
+    return (flat // slots).astype(jnp.int32), (flat % slots).astype(jnp.int32)
+
+
+def gather(state: BufferState, stream: jax.Array, slot: jax.Array) -> Transition:
+    """The transitions at ``(stream, slot)`` (int ``[B]``), stacks rebuilt: ``Transition [B]``."""
+    chex.assert_equal_shape([stream, slot])
+    _, frame_slots = _slots(state)
+    obs_frames = state.obs_frames[stream, slot]
+    next_frames = _push(obs_frames, _newest_index(obs_frames, stream.ndim) + 1)
+    rows = stream[:, None] if _stacked(state) else stream
+    return Transition(
+        obs=state.frames[rows, obs_frames % frame_slots],
+        action=state.action[stream, slot],
+        reward=state.reward[stream, slot],
+        next_obs=state.frames[rows, next_frames % frame_slots],
+        terminated=state.terminated[stream, slot],
+        truncated=state.truncated[stream, slot],
+    )
+
+
+def sample(state: BufferState, key: PRNGKey, batch_size: int) -> Transition:
+    """``batch_size`` transitions uniform with replacement over the sampleable ones."""
+    return gather(state, *sample_indices(state, key, batch_size))
+
+
+def episode_info(state: BufferState, stream: jax.Array, slot: jax.Array) -> EpisodeInfo:
+    """The episode bookkeeping of the transitions at ``(stream, slot)`` (int ``[B]``)."""
+    slots, _ = _slots(state)
+    episode = state.episode_id[stream, slot]
+    return EpisodeInfo(
+        stream=stream,
+        slot=slot,
+        episode_id=episode,
+        step=state.episode_step[stream, slot],
+        length=state.episode_length[stream, episode % slots],
+    )
 
 
 @dataclasses.dataclass(frozen=True)
 class Buffer:
     """The buffer functions with their static sizes bound (see :func:`make_buffer`)."""
 
-    init: Callable[[chex.ArrayTree], BufferState]
-    add: Callable[[BufferState, chex.ArrayTree], BufferState]
-    sample: Callable[[BufferState, jax.Array], chex.ArrayTree]
+    init: Callable[[Transition], BufferState]
+    add: Callable[[BufferState, Transition], BufferState]
+    sample: Callable[[BufferState, PRNGKey], Transition]
     can_sample: Callable[[BufferState], jax.Array]
 
 
 def make_buffer(
-    capacity: int = DEFAULT_CAPACITY, sample_batch_size: int = 128, min_size: int = 128
+    capacity: int = DEFAULT_CAPACITY,
+    num_envs: int = 1,
+    sample_batch_size: int = 128,
+    min_size: int = 128,
+    extra_frames: float = DEFAULT_EXTRA_FRAMES,
 ) -> Buffer:
-    """Binds capacity, sample batch size and warm-up size into a :class:`Buffer`.
+    """Binds capacity, streams, sample batch size and warm-up size into a :class:`Buffer`.
 
     Raises:
         ValueError: naming the first non-positive or inconsistent size.
     """
-    if capacity < 1:
-        raise ValueError(f"capacity must be positive, got {capacity}")
+    _check_sizes(capacity, num_envs, extra_frames)
     if sample_batch_size < 1:
         raise ValueError(f"sample_batch_size must be positive, got {sample_batch_size}")
     if not 1 <= min_size <= capacity:
         raise ValueError(f"min_size must be in [1, capacity={capacity}], got {min_size}")
     return Buffer(
-        init=functools.partial(init, capacity=capacity),
+        init=functools.partial(
+            init, capacity=capacity, num_envs=num_envs, extra_frames=extra_frames
+        ),
         add=add,
         sample=functools.partial(sample, batch_size=sample_batch_size),
         can_sample=functools.partial(can_sample, min_size=min_size),

@@ -1,89 +1,306 @@
-"""Replay buffer properties: round trip, wrap-around, can_sample threshold, one trace."""
+"""Replay buffer properties: exact round trips (stacks, episode ends, truncation final frames),
+wrap-around, frames never mixed across episodes, can_sample, one trace, the memory bound.
+
+Streams come from a tiny counting env behind the real ``FrameStack`` wrapper: every frame's
+pixels encode (episode, step, stream), so a stack or next observation that mixed two episodes,
+steps or streams cannot equal the recorded one.
+"""
+
+import functools
 
 import chex
+import gymnasium as gym
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from gymnasium import spaces
 
-from jaxvis.replay import add, can_sample, init, make_buffer, sample
+from jaxvis.envs.wrappers import FrameStack
+from jaxvis.replay import (
+    add,
+    can_sample,
+    episode_info,
+    gather,
+    init,
+    make_buffer,
+    sample,
+    sample_indices,
+    sampleable,
+    size,
+)
+from jaxvis.types import Transition
 
-CAPACITY = 5
+LENGTHS = (1, 3, 5, 2)  # episode lengths cycled per stream: starts, ends and 1-step episodes
 
-
-def _items(start: int, count: int) -> dict[str, jax.Array]:
-    """Items ``i`` in ``start .. start + count - 1``: obs ``[i, i]`` (uint8), reward ``10 i``."""
-    i = jnp.arange(start, start + count)
-    return {
-        "obs": jnp.stack([i, i], axis=-1).astype(jnp.uint8),
-        "reward": (10.0 * i).astype(jnp.float32),
-    }
-
-
-def _example() -> dict[str, jax.Array]:
-    return {"obs": jnp.zeros(2, jnp.uint8), "reward": jnp.zeros((), jnp.float32)}
-
-
-def test_init_shapes_and_dtypes():
-    state = init(_example(), capacity=CAPACITY)
-    chex.assert_shape(state.data["obs"], (CAPACITY, 2))
-    assert state.data["obs"].dtype == jnp.uint8
-    assert state.insert_index.dtype == jnp.int32 and state.size.dtype == jnp.int32
-    assert int(state.size) == 0
+# Jitted once per shape: far fewer compiles than running the functions op by op.
+_add = jax.jit(add)
+_sample = jax.jit(sample, static_argnums=2)
+_gather = jax.jit(gather)
+_episode_info = jax.jit(episode_info)
 
 
-def test_add_sample_round_trip_only_filled_slots():
-    state = add(init(_example(), capacity=8), _items(0, 3))
-    batch = sample(state, jax.random.key(0), 32)
-    chex.assert_shape(batch["obs"], (32, 2))
-    ids = np.asarray(batch["obs"][:, 0])
-    # Every sample is one of the three stored items, with its fields kept together.
-    assert set(ids.tolist()) <= {0, 1, 2}
-    np.testing.assert_allclose(batch["reward"], 10.0 * ids)
-    np.testing.assert_array_equal(batch["obs"][:, 1], ids)
+class _Counting(gym.Env):
+    """Frames ``uint8 [2, 2, 3]`` with pixels (episode, step, stream); episode ``k`` lasts
+    ``LENGTHS[(k + stream) % 4]`` steps, ending terminated for even ``k``, truncated for odd."""
+
+    observation_space = spaces.Box(0, 255, (2, 2, 3), np.uint8)
+    action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+
+    def __init__(self, stream: int) -> None:
+        self.stream, self.episode, self.step_index = stream, -1, 0
+
+    def _frame(self) -> np.ndarray:
+        return np.broadcast_to(
+            np.array([self.episode, self.step_index, self.stream], np.uint8), (2, 2, 3)
+        ).copy()
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.episode, self.step_index = self.episode + 1, 0
+        return self._frame(), {}
+
+    def step(self, action):
+        self.step_index += 1
+        done = self.step_index >= LENGTHS[(self.episode + self.stream) % len(LENGTHS)]
+        even = self.episode % 2 == 0
+        return self._frame(), float(self.step_index), done and even, done and not even, {}
+
+
+def _rows(num_envs: int, num_steps: int, stack: int | None) -> list[Transition]:
+    """``num_steps`` rows ``Transition [E]`` (SAME_STEP autoreset); ``action[0]`` is a unique
+    id ``t * E + e``."""
+    envs = [
+        _Counting(e) if stack is None else FrameStack(_Counting(e), stack) for e in range(num_envs)
+    ]
+    obs = [env.reset(seed=0)[0] for env in envs]
+    rows = []
+    for t in range(num_steps):
+        fields = []
+        for e, env in enumerate(envs):
+            action = np.array([t * num_envs + e, 0.0], np.float32)
+            next_obs, reward, terminated, truncated, _ = env.step(action)
+            fields.append((obs[e], action, np.float32(reward), next_obs, terminated, truncated))
+            obs[e] = env.reset()[0] if terminated or truncated else next_obs
+        rows.append(Transition(*(np.stack(f) for f in zip(*fields, strict=True))))
+    return rows
+
+
+def _example(row: Transition) -> Transition:
+    return jax.tree.map(lambda x: x[0], row)
+
+
+def _fill(rows: list[Transition], capacity: int, extra_frames: float = 1.0):
+    """A buffer with ``rows`` added; ``extra_frames=1`` keeps every kept transition's frames
+    (at most two frames per step), so only the transition ring evicts."""
+    num_envs = rows[0].reward.shape[0]
+    state = init(_example(rows[0]), capacity, num_envs, extra_frames)
+    for row in rows:
+        state = _add(state, row)
+    return state
+
+
+def _by_id(rows: list[Transition]) -> Transition:
+    """All rows flattened to ``[T * E]``, indexed by the id in ``action[0]``."""
+    return jax.tree.map(lambda *x: np.concatenate(x), *rows)
+
+
+def _assert_matches_recorded(batch: Transition, recorded: Transition) -> None:
+    ids = np.asarray(batch.action[:, 0]).astype(int)
+    expected = jax.tree.map(lambda x: x[ids], recorded)
+    for name, got, want in zip(Transition._fields, batch, expected, strict=True):
+        np.testing.assert_array_equal(np.asarray(got), want, err_msg=name)
+
+
+def _all_slots(num_envs: int, num_slots: int) -> tuple[jax.Array, jax.Array]:
+    stream, slot = np.divmod(np.arange(num_envs * num_slots), num_slots)
+    return jnp.asarray(stream, jnp.int32), jnp.asarray(slot, jnp.int32)
+
+
+@pytest.mark.parametrize("stack", [3, None])
+def test_every_slot_round_trips_with_stacks_starts_ends_and_truncations(stack):
+    rows = _rows(num_envs=2, num_steps=12, stack=stack)
+    state = _fill(rows, capacity=24)
+    assert int(size(state)) == 24
+    batch = _gather(state, *_all_slots(2, 12))
+    _assert_matches_recorded(batch, _by_id(rows))
+    # The data did contain episode starts, 1-step episodes, terminations and truncations.
+    assert np.any(_by_id(rows).terminated) and np.any(_by_id(rows).truncated)
+
+
+def test_float_vector_observations_round_trip():
+    image_rows = _rows(num_envs=2, num_steps=10, stack=None)
+    to_vector = lambda x: x.reshape(x.shape[0], -1)[:, :3].astype(np.float32) / 7.0  # noqa: E731
+    rows = [r._replace(obs=to_vector(r.obs), next_obs=to_vector(r.next_obs)) for r in image_rows]
+    state = _fill(rows, capacity=20)
+    chex.assert_shape(state.frames, (2, None, 3))
+    _assert_matches_recorded(_gather(state, *_all_slots(2, 10)), _by_id(rows))
+
+
+def test_frames_are_stored_once():
+    rows = _rows(num_envs=2, num_steps=12, stack=3)
+    state = _fill(rows, capacity=24)
+    # Stream e stores one frame per step plus each episode's first: 12 + episodes started.
+    episodes = [int(r) + 1 for r in np.asarray(state.current_episode - (state.current_step == 0))]
+    np.testing.assert_array_equal(state.frame_count, [12 + n for n in episodes])
+
+
+def test_sample_returns_added_transitions():
+    rows = _rows(num_envs=2, num_steps=12, stack=3)
+    state = _fill(rows, capacity=24)
+    batch = _sample(state, jax.random.key(0), 64)
+    chex.assert_shape(batch.obs, (64, 3, 2, 2, 3))
+    _assert_matches_recorded(batch, _by_id(rows))
+    # Uniform over 24 transitions: 64 draws reach most of them.
+    assert len(set(np.asarray(batch.action[:, 0]).astype(int))) > 12
 
 
 def test_wrap_around_overwrites_oldest():
-    state = add(init(_example(), capacity=CAPACITY), _items(0, 3))
-    state = add(state, _items(3, 4))
-    # Items 0..6 into 5 slots: 5 and 6 overwrite the oldest (0 and 1) in slots 0 and 1.
-    np.testing.assert_array_equal(state.data["obs"][:, 0], [5, 6, 2, 3, 4])
-    np.testing.assert_allclose(state.data["reward"], [50.0, 60.0, 20.0, 30.0, 40.0])
-    assert int(state.insert_index) == 2 and int(state.size) == CAPACITY
+    rows = _rows(num_envs=2, num_steps=10, stack=3)
+    state = _fill(rows, capacity=12)  # 6 slots per stream
+    # Steps 0..9 into 6 slots: step t sits in slot t % 6, so steps 0..3 are gone.
+    stream, slot = _all_slots(2, 6)
+    ids = np.asarray(_gather(state, stream, slot).action[:, 0]).astype(int)
+    steps = np.where(np.arange(6) < 4, np.arange(6) + 6, np.arange(6))
+    np.testing.assert_array_equal(ids, (2 * np.tile(steps, 2) + np.repeat([0, 1], 6)))
+    drawn = _sample(state, jax.random.key(1), 256)
+    assert np.all(drawn.action[:, 0] >= 2 * 4)  # never a step older than 4
+    _assert_matches_recorded(drawn, _by_id(rows))
+
+
+def test_samples_never_mix_episodes_when_frames_are_evicted():
+    rows = _rows(num_envs=2, num_steps=60, stack=3)
+    recorded = _by_id(rows)
+    state = init(_example(rows[0]), capacity=16, num_envs=2, extra_frames=0.0)
+    chex.assert_shape(state.frames, (2, 8 + 3, 2, 2, 3))  # C + F slots: short episodes evict
+
+    @jax.jit
+    def step(state, row, key):
+        state = add(state, row)
+        return state, sample(state, key, 32), sampleable(state)
+
+    evicted = 0
+    for t, key in enumerate(jax.random.split(jax.random.key(2), len(rows))):
+        state, batch, mask = step(state, rows[t], key)
+        _assert_matches_recorded(batch, recorded)
+        obs = np.concatenate([batch.obs, batch.next_obs[:, -1:]], axis=1)
+        # Within a stack plus its next frame: one stream, one episode, steps not decreasing.
+        assert np.all(obs[..., 2] == obs[:, :1, ..., 2]) and np.all(
+            obs[..., 0] == obs[:, :1, ..., 0]
+        )
+        assert np.all(np.diff(obs[:, :, 0, 0, 1].astype(int), axis=1) >= 0)
+        assert np.all(mask[:, t % 8])  # the newest transition is always sampleable
+        evicted = max(evicted, int(min(t + 1, 8) * 2 - mask.sum()))
+    assert evicted > 0  # the setting did evict frames of kept transitions
+
+
+def test_break_without_end_flag_starts_a_new_episode():
+    rows = _rows(num_envs=1, num_steps=3, stack=3)  # stream 0: episodes of 1 and 3 steps
+    fresh = _rows(num_envs=1, num_steps=6, stack=3)[5]  # mid-episode row from another run
+    state = _fill(rows[:2], capacity=8)
+    resumed_obs = np.repeat(fresh.obs[:, -1:], 3, axis=1)  # a reset stack of another frame
+    resumed = fresh._replace(obs=resumed_obs)
+    state = _add(state, resumed)
+    got = _gather(state, jnp.array([0]), jnp.array([2]))
+    np.testing.assert_array_equal(got.obs, resumed_obs)
+    info = _episode_info(state, jnp.array([0, 0]), jnp.array([1, 2]))
+    np.testing.assert_array_equal(info.episode_id, [1, 2])
+    np.testing.assert_array_equal(info.step, [0, 0])
+
+
+def test_episode_info_locates_the_episode_and_its_later_transitions():
+    rows = _rows(num_envs=2, num_steps=12, stack=3)
+    state = _fill(rows, capacity=24)
+    stream, slot = _all_slots(2, 12)
+    info = _episode_info(state, stream, slot)
+    obs = np.asarray(_gather(state, stream, slot).obs[:, -1, 0, 0])  # (episode, step, stream)
+    np.testing.assert_array_equal(info.episode_id, obs[:, 0])
+    np.testing.assert_array_equal(info.step, obs[:, 1])
+    finished = np.asarray(info.episode_id < state.current_episode[stream])
+    full = np.array(LENGTHS)[(obs[:, 0] + obs[:, 2]) % len(LENGTHS)]
+    np.testing.assert_array_equal(np.asarray(info.length)[finished], full[finished])
+    for k in range(1, max(LENGTHS)):  # position step + k, while inside the episode
+        later = info.step + k < info.length
+        other = _episode_info(state, stream, (slot + k) % 12)
+        np.testing.assert_array_equal(other.episode_id[later], info.episode_id[later])
+        np.testing.assert_array_equal(other.step[later], info.step[later] + k)
 
 
 def test_can_sample_threshold():
-    state = init(_example(), capacity=CAPACITY)
+    rows = _rows(num_envs=2, num_steps=3, stack=3)
+    state = init(_example(rows[0]), capacity=10, num_envs=2)
     assert not bool(can_sample(state, 3))
-    state = add(state, _items(0, 2))
+    state = _add(state, rows[0])
     assert not bool(can_sample(state, 3))
-    state = add(state, _items(2, 1))
-    assert bool(can_sample(state, 3))
+    state = _add(state, rows[1])
+    assert bool(can_sample(state, 3)) and int(size(state)) == 4
 
 
-def test_add_too_many_raises():
-    with pytest.raises(ValueError, match="capacity"):
-        add(init(_example(), capacity=CAPACITY), _items(0, CAPACITY + 1))
+def test_jitted_buffer_traces_once():
+    rows = _rows(num_envs=2, num_steps=4, stack=3)
+    buffer = make_buffer(capacity=6, num_envs=2, sample_batch_size=4, min_size=2)
+
+    @jax.jit
+    @chex.assert_max_traces(n=1)
+    def step(state, row, key):
+        state = buffer.add(state, row)
+        return state, buffer.sample(state, key), buffer.can_sample(state)
+
+    state = buffer.init(_example(rows[0]))
+    for row, key in zip(rows, jax.random.split(jax.random.key(3), len(rows)), strict=True):
+        state, batch, ready = step(state, row, key)
+    assert bool(ready)
+    chex.assert_shape(batch.reward, (4,))
+    _assert_matches_recorded(batch, _by_id(rows))
+
+
+def test_memory_for_20000_kuka_transitions_with_stack_7():
+    example = Transition(
+        obs=jax.ShapeDtypeStruct((7, 48, 48, 3), jnp.uint8),
+        action=jax.ShapeDtypeStruct((3,), jnp.float32),
+        reward=jax.ShapeDtypeStruct((), jnp.float32),
+        next_obs=jax.ShapeDtypeStruct((7, 48, 48, 3), jnp.uint8),
+        terminated=jax.ShapeDtypeStruct((), jnp.bool_),
+        truncated=jax.ShapeDtypeStruct((), jnp.bool_),
+    )
+    shapes = jax.eval_shape(functools.partial(init, capacity=20000), example)
+    nbytes = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(shapes))
+    print(f"replay state for 20000 Kuka transitions, stack 7: {nbytes / 1e6:.1f} MB")
+    assert nbytes <= 200e6
+
+
+def test_sample_indices_are_uniform_over_sampleable_slots():
+    rows = _rows(num_envs=2, num_steps=3, stack=None)
+    state = _fill(rows, capacity=10)  # 5 slots per stream, 3 filled
+    stream, slot = jax.jit(sample_indices, static_argnums=2)(state, jax.random.key(4), 6000)
+    counts = np.bincount(np.asarray(stream * 5 + slot), minlength=10)
+    assert np.all(counts[[3, 4, 8, 9]] == 0)
+    np.testing.assert_allclose(counts[counts > 0] / 6000, 1 / 6, atol=0.02)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"capacity": 1, "num_envs": 2}, "capacity"),
+        ({"num_envs": 0}, "num_envs"),
+        ({"extra_frames": -0.1}, "extra_frames"),
+    ],
+)
+def test_init_validates_sizes(kwargs, match):
+    example = _example(_rows(num_envs=1, num_steps=1, stack=None)[0])
+    with pytest.raises(ValueError, match=match):
+        init(example, **kwargs)
+
+
+def test_init_rejects_batched_example_and_add_rejects_wrong_env_count():
+    row = _rows(num_envs=2, num_steps=1, stack=3)[0]
+    with pytest.raises(ValueError, match="reward"):
+        init(row)
+    state = init(_example(row), capacity=8, num_envs=3)
+    with pytest.raises(AssertionError):
+        add(state, row)
 
 
 def test_make_buffer_validates():
     with pytest.raises(ValueError, match="min_size"):
         make_buffer(capacity=4, sample_batch_size=2, min_size=5)
-
-
-def test_jitted_buffer_traces_once():
-    buffer = make_buffer(capacity=CAPACITY, sample_batch_size=4, min_size=2)
-
-    @jax.jit
-    @chex.assert_max_traces(n=1)
-    def step(state, batch, key):
-        state = buffer.add(state, batch)
-        return state, buffer.sample(state, key), buffer.can_sample(state)
-
-    state = buffer.init(_example())
-    for i, key in enumerate(jax.random.split(jax.random.key(1), 3)):
-        state, batch, ready = step(state, _items(2 * i, 2), key)
-    # 6 items in 5 slots: the last add wrote items 4 and 5 into slots 4 and 0.
-    np.testing.assert_array_equal(state.data["obs"][:, 0], [5, 1, 2, 3, 4])
-    assert bool(ready)
-    chex.assert_shape(batch["reward"], (4,))
