@@ -12,7 +12,7 @@ from jaxvis import envs
 
 __version__ = "0.1.0"
 
-_LAZY_SUBPACKAGES = ("networks", "losses", "replay")
+_LAZY_SUBPACKAGES = ("agents", "losses", "networks", "replay", "training")
 
 __all__ = ["envs", "__version__", *_LAZY_SUBPACKAGES]
 

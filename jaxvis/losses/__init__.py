@@ -3,8 +3,11 @@
 from jaxvis.losses.policy import (
     clipped_surrogate,
     clipped_surrogate_loss,
+    dpg_loss,
+    ipg_actor_loss,
     normalize_advantages,
     sac_actor_loss,
+    taylor_advantage,
 )
 from jaxvis.losses.returns import episode_discounts, gae, lambda_returns
 from jaxvis.losses.temperature import default_target_entropy, temperature_loss
@@ -14,13 +17,16 @@ __all__ = [
     "clipped_surrogate",
     "clipped_surrogate_loss",
     "default_target_entropy",
+    "dpg_loss",
     "episode_discounts",
     "gae",
+    "ipg_actor_loss",
     "lambda_returns",
     "mse_loss",
     "normalize_advantages",
     "sac_actor_loss",
     "soft_q_target",
+    "taylor_advantage",
     "td_target",
     "temperature_loss",
 ]

@@ -1,4 +1,5 @@
-"""Policy losses: PPO's clipped surrogate (joint or per-dimension ratios) and SAC's actor loss.
+"""Policy losses: PPO's clipped surrogate (joint or per-dimension ratios), SAC's actor loss,
+the deterministic policy gradient term and IPG's interpolation of the two policy gradients.
 
 Losses take batches ``[B]`` (or ``[B, A]`` for per-dimension log-probs), are scalar and are
 *minimised*. Advantage-like inputs and old log-probs are treated as constants
@@ -88,3 +89,73 @@ def sac_actor_loss(
     chex.assert_type([log_pi, q1, q2], float)
     alpha = jax.lax.stop_gradient(alpha)
     return jnp.mean(alpha * log_pi - jnp.minimum(q1, q2))
+
+
+def dpg_loss(q_mu: chex.Array) -> jax.Array:
+    """Deterministic policy gradient loss ``-mean_{s~B} Q(s, mu(s))`` (Silver et al. 2014).
+
+    ``q_mu`` ``[B]`` must be computed from ``mu(s)`` with gradients, so differentiating
+    reaches the actor through the critic (DDPG style); the critic's own params get gradients
+    too, which the caller's optimiser leaves untouched.
+    """
+    chex.assert_rank(q_mu, 1)
+    chex.assert_type(q_mu, float)
+    return -jnp.mean(q_mu)
+
+
+def ipg_actor_loss(
+    log_pi_t: chex.Array,
+    log_pi_old_t: chex.Array,
+    signal_t: chex.Array,
+    q_mu: chex.Array,
+    nu: float,
+    off_policy_weight: float,
+    epsilon: float,
+    per_dimension: bool = False,
+) -> jax.Array:
+    """Interpolated policy gradient loss (Gu et al. 2017, Alg. 1, with PPO's clipped term).
+
+        L = (1 - nu) L_clip(rho, l) + b (-mean_{s~replay} Q_w(s, mu(s)))
+
+    ``L_clip`` is :func:`clipped_surrogate_loss` on the on-policy minibatch with learning
+    signal ``l``; the second term is :func:`dpg_loss` on a replay batch. Without the control
+    variate ``l = A`` and ``b = nu``; with it ``l = A - A_w`` (:func:`taylor_advantage`) and
+    ``b = 1``, because the control variate's analytic correction ``(1 - nu) E[grad Q]`` joins
+    the ``nu E[grad Q]`` term. The original effectively used ``b = nu / 128``.
+
+    Args:
+        log_pi_t: ``[B]`` (or ``[B, A]`` per-dimension) log-probs under the new policy.
+        log_pi_old_t: the same shape, under the behaviour policy.
+        signal_t: ``[B]`` learning signal ``l``.
+        q_mu: ``[B']`` ``Q_w(s, mu(s))`` on replay states, with gradients through ``mu``.
+        nu: interpolation weight in ``[0, 1]`` (0: PPO only; 1: off-policy term only).
+        off_policy_weight: ``b`` above.
+        epsilon: PPO clip range.
+        per_dimension: per-dimension ratios, as in :func:`clipped_surrogate_loss`.
+
+    Returns:
+        Scalar loss.
+    """
+    on_policy = clipped_surrogate_loss(log_pi_t, log_pi_old_t, signal_t, epsilon, per_dimension)
+    return (1.0 - nu) * on_policy + off_policy_weight * dpg_loss(q_mu)
+
+
+def taylor_advantage(dq_da_t: chex.Array, a_t: chex.Array, mu_t: chex.Array) -> jax.Array:
+    """First-order Taylor control variate ``A_w(s, a) = grad_a Q_w(s, a)|_{a = mu(s)} (a - mu(s))``.
+
+    Gu et al. 2017 (Q-Prop, eq. 7): the linearisation of ``Q_w(s, a) - Q_w(s, mu(s))``
+    around the policy mean. (The original multiplied ``Q`` itself, not its action gradient,
+    by ``a - mu``.) Treated as a constant part of the learning signal.
+
+    Args:
+        dq_da_t: ``[B, A]`` action gradient of ``Q_w`` at ``mu(s)``.
+        a_t: ``[B, A]`` actions taken.
+        mu_t: ``[B, A]`` policy means.
+
+    Returns:
+        ``[B]`` control-variate advantages, gradients stopped.
+    """
+    chex.assert_rank([dq_da_t, a_t, mu_t], 2)
+    chex.assert_equal_shape([dq_da_t, a_t, mu_t])
+    chex.assert_type([dq_da_t, a_t, mu_t], float)
+    return jax.lax.stop_gradient(jnp.sum(dq_da_t * (a_t - mu_t), axis=-1))

@@ -48,6 +48,15 @@ def seed_slice(tree: Any, index: int) -> Any:
     return jax.tree.map(lambda leaf: leaf[index], tree)
 
 
+@jax.jit
+def _unstack(tree: Any) -> list[Any]:
+    """All per-seed slices in one dispatch (slicing leaf by leaf costs one op per leaf)."""
+    return [seed_slice(tree, i) for i in range(num_seeds(tree))]
+
+
+_stack = jax.jit(stack_seeds)
+
+
 def over_seeds(fn: Callable, path: str = "auto") -> Callable:
     """Wraps ``fn(*args)`` (per seed) to take and return trees with a leading seed axis.
 
@@ -60,7 +69,6 @@ def over_seeds(fn: Callable, path: str = "auto") -> Callable:
     per_seed = jax.jit(fn)
 
     def sequential(*args: Any) -> Any:
-        outputs = [per_seed(*seed_slice(args, i)) for i in range(num_seeds(args))]
-        return stack_seeds(outputs)
+        return _stack([per_seed(*seed_args) for seed_args in _unstack(args)])
 
     return sequential

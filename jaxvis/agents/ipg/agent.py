@@ -1,0 +1,300 @@
+"""IPG (Gu et al. 2017): PPO's clipped term interpolated with an off-policy DPG term (SPEC §4).
+
+One ``update`` consumes an :class:`IPGBatch`: the season ``Transition [T, E]`` (every
+transition of it also went to the replay buffer) and ``num_epochs`` replay batches that the
+host sampled from the buffer. Advantages, lambda-returns and behaviour log-probs come from the
+shared on-policy code (``jaxvis.agents.onpolicy``), computed once from the unchanged params
+that collected the season. Per epoch, with that epoch's replay batch ``R``:
+
+1. for each on-policy minibatch ``M``: one actor step on
+   ``(1 - nu) L_clip(M) - b mean_{s in R} Q_w(s, mu(s))`` (``('torso', 'actor')``), then one
+   baseline step ``MSE(V, G^lambda)`` (``('torso', 'baseline')``);
+2. one critic step, TD(0) on ``R`` (``('torso', 'critic')``), then a polyak step of the
+   target params (torso, actor and critic), keep-fraction ``target_keep``.
+
+The TD target is ``r + gamma (1 - terminated) Q'(s', mu'(s'))`` with the target torso, critic
+and actor (the original used the online critic and had no target network). The DPG gradient
+``grad_a Q_w(s, a)|_{mu(s)} grad_theta mu(s)`` reaches the actor head and the shared torso
+through ``mu`` only: the critic's state features are held constant in that term, otherwise
+the actor loss would train the shared torso to inflate ``Q`` (the original did; it is
+``dpg_through_critic_state=True``, which made Q and V diverge on ImageReach). The actor's
+optimiser leaves the critic head itself unchanged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+from typing import NamedTuple
+
+import chex
+import gymnasium
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from jaxvis.agents.base import gradient_step, make_loss_optimizer, polyak_update, prefixed
+from jaxvis.agents.ipg.config import IPGConfig
+from jaxvis.agents.onpolicy import (
+    SeasonBatch,
+    baseline_loss,
+    check_rollout,
+    check_spaces,
+    clipped_gaussian_act,
+    clipped_mean,
+    flatten_season,
+    init_params,
+    make_season_batch,
+    params_structure,
+    policy_log_prob,
+    policy_stats,
+    scan_minibatches,
+    season_advantages,
+)
+from jaxvis.losses.policy import ipg_actor_loss, taylor_advantage
+from jaxvis.losses.value import mse_loss, td_target
+from jaxvis.networks import Networks, make_networks
+from jaxvis.types import Metrics, Params, PRNGKey, Transition
+
+# The subtrees the target network copies (norm='batch', with its 'batch_stats', is refused).
+TARGET_KEYS = ("torso", "actor", "critic")
+
+
+class IPGBatch(NamedTuple):
+    """One season's update input.
+
+    Attributes:
+        rollout: ``Transition [T, E]``, the season just collected.
+        replay: ``Transition [num_epochs, B]``, one replay batch per epoch.
+    """
+
+    rollout: Transition
+    replay: Transition
+
+
+@struct.dataclass
+class IPGState:
+    """Arrays only; the same structure for every config.
+
+    Attributes:
+        params: shared params ``{'torso', 'actor', 'critic', 'baseline'}``.
+        target_params: polyak copy of ``{'torso', 'actor', 'critic'}`` for the TD target.
+        actor_opt_state: Adam state of the actor loss.
+        baseline_opt_state: Adam state of the baseline loss.
+        critic_opt_state: Adam state of the critic loss.
+        step: int32 ``[]`` updates (seasons) done.
+    """
+
+    params: Params
+    target_params: Params
+    actor_opt_state: optax.OptState
+    baseline_opt_state: optax.OptState
+    critic_opt_state: optax.OptState
+    step: jax.Array
+
+
+def target_subset(params: Params) -> Params:
+    """The subtrees of ``params`` the target network tracks (:data:`TARGET_KEYS`)."""
+    return {name: params[name] for name in TARGET_KEYS}
+
+
+def _q_sum(action: jax.Array, networks: Networks, params: Params, f_s: jax.Array) -> jax.Array:
+    """``sum_b Q(s_b, a_b)``: its action gradient is ``grad_a Q`` per sample."""
+    return jnp.sum(networks.q_apply(params, f_s, action)[..., 0])
+
+
+def control_variate(
+    networks: Networks, params: Params, obs: jax.Array, action: jax.Array
+) -> jax.Array:
+    """``A_w(s, a) = grad_a Q_w(s, mu(s)) (a - mu(s))`` ``[N]`` (``losses.taylor_advantage``)."""
+    f_s = networks.features(params, obs)
+    mu = clipped_mean(networks, params, f_s)
+    dq_da = jax.grad(_q_sum)(mu, networks, params, f_s)
+    return taylor_advantage(dq_da, action, mu)
+
+
+def ipg_policy_loss(
+    params: Params,
+    networks: Networks,
+    batch: SeasonBatch,
+    replay_obs: jax.Array,
+    config: IPGConfig,
+) -> tuple[jax.Array, Metrics]:
+    """Actor loss ``(1 - nu) L_clip - b mean_{s~R} Q_w(s, mu(s)) - c_H H(pi)``.
+
+    ``losses.policy.ipg_actor_loss`` with ``b = config.off_policy_weight``; ``batch`` is an
+    on-policy minibatch ``[B]``, ``replay_obs`` the epoch's replay states ``[B']``.
+    """
+    per_dim = config.per_dimension_ratio
+    log_pi, log_std = policy_log_prob(networks, params, batch.obs, batch.action, per_dim)
+    f_replay = networks.features(params, replay_obs)
+    # The DPG gradient is grad_a Q * grad_theta mu: the critic's state input is a constant
+    # unless the original's extra path (torso trained to inflate Q) is asked for.
+    f_critic = f_replay if config.dpg_through_critic_state else jax.lax.stop_gradient(f_replay)
+    q_mu = networks.q_apply(params, f_critic, clipped_mean(networks, params, f_replay))[..., 0]
+    interpolated = ipg_actor_loss(
+        log_pi,
+        batch.log_pi_old,
+        batch.signal,
+        q_mu,
+        config.nu,
+        config.off_policy_weight,
+        config.clip_epsilon,
+        per_dim,
+    )
+    stats = policy_stats(log_pi, batch.log_pi_old, log_std, config.clip_epsilon)
+    loss = interpolated - config.entropy_coef * stats["entropy"]
+    return loss, {"loss": loss, "q_mu": jnp.mean(q_mu), **stats}
+
+
+def ipg_critic_loss(
+    params: Params,
+    networks: Networks,
+    target_params: Params,
+    replay: Transition,
+    gamma: float,
+) -> tuple[jax.Array, Metrics]:
+    """TD(0) loss ``mean((y - Q_w(s, a))^2)``, ``y = r + gamma (1 - term) Q'(s', mu'(s'))``.
+
+    Element-wise on a replay batch ``[B]`` (no ``[B, B]`` broadcast); truncated steps
+    bootstrap. The target uses the target torso, actor mean and critic.
+    """
+    f_next = networks.features(target_params, replay.next_obs)
+    mu_next = clipped_mean(networks, target_params, f_next)
+    q_next = networks.q_apply(target_params, f_next, mu_next)[..., 0]
+    y = jax.vmap(partial(td_target, gamma=gamma))(replay.reward, replay.terminated, q_next)
+    q = networks.q(params, replay.obs, replay.action)[..., 0]
+    return mse_loss(q, y), {}
+
+
+@dataclass(frozen=True)
+class IPGAgent:
+    """Static bundle (config, networks, optimisers, example shapes) of pure functions.
+
+    Build it with :func:`make_ipg`; satisfies ``jaxvis.agents.base.Agent`` with
+    ``BatchT = IPGBatch``.
+    """
+
+    config: IPGConfig
+    networks: Networks
+    actor_optimizer: optax.GradientTransformation
+    baseline_optimizer: optax.GradientTransformation
+    critic_optimizer: optax.GradientTransformation
+    obs_shape: tuple[int, ...]
+    action_dim: int
+
+    def init(self, key: PRNGKey) -> IPGState:
+        """Fresh params, the target as an exact copy, and one Adam state per loss."""
+        params = init_params(self.networks, key, self.obs_shape, self.action_dim)
+        return IPGState(
+            params=params,
+            target_params=target_subset(params),
+            actor_opt_state=self.actor_optimizer.init(params),
+            baseline_opt_state=self.baseline_optimizer.init(params),
+            critic_opt_state=self.critic_optimizer.init(params),
+            step=jnp.zeros((), jnp.int32),
+        )
+
+    def act(
+        self, state: IPGState, obs: jax.Array, key: PRNGKey, deterministic: bool = False
+    ) -> tuple[jax.Array, dict[str, jax.Array]]:
+        """Env actions ``[B, A]`` for uint8 ``obs [B, ...]`` (``onpolicy.clipped_gaussian_act``)."""
+        chex.assert_rank(obs, 1 + len(self.obs_shape))
+        return clipped_gaussian_act(self.networks, state.params, obs, key, deterministic)
+
+    def update(self, state: IPGState, batch: IPGBatch, key: PRNGKey) -> tuple[IPGState, Metrics]:
+        """One season's update (module docstring). Metrics are means over the update."""
+        cfg = self.config
+        check_rollout(batch.rollout, self.obs_shape, self.action_dim)
+        check_rollout(batch.replay, self.obs_shape, self.action_dim)
+        chex.assert_shape(batch.replay.reward, (cfg.num_epochs, cfg.replay_batch_size))
+        season = self._season_batch(state.params, batch.rollout)
+        keys = jax.random.split(key, cfg.num_epochs)
+        state, metrics = jax.lax.scan(partial(self._epoch, season), state, (keys, batch.replay))
+        return state.replace(step=state.step + 1), jax.tree.map(jnp.mean, metrics)
+
+    def _season_batch(self, params: Params, rollout: Transition) -> SeasonBatch:
+        """Shared GAE; with the control variate the signal is ``A - A_w`` before normalising."""
+        cfg = self.config
+        adv, target = season_advantages(
+            self.networks, params, rollout, cfg.gamma, cfg.gae_lambda, cfg.time_limit_as_terminal
+        )
+        if cfg.control_variate:
+            obs, action = flatten_season((rollout.obs, rollout.action))
+            adv = adv - control_variate(self.networks, params, obs, action).reshape(adv.shape)
+        return make_season_batch(
+            self.networks, params, rollout, adv, target, cfg.per_dimension_ratio
+        )
+
+    def _epoch(
+        self, season: SeasonBatch, state: IPGState, xs: tuple[PRNGKey, Transition]
+    ) -> tuple[IPGState, Metrics]:
+        """All on-policy minibatches against one replay batch, then one critic step."""
+        key, replay = xs
+        step = partial(self._onpolicy_step, replay.obs)
+        state, metrics = scan_minibatches(step, state, season, key, self.config.num_minibatches)
+        state, critic_loss = self._critic_step(state, replay)
+        return state, {**metrics, "critic/loss": critic_loss}
+
+    def _onpolicy_step(
+        self, replay_obs: jax.Array, state: IPGState, batch: SeasonBatch
+    ) -> tuple[IPGState, Metrics]:
+        """One actor step, then one baseline step (the original's order)."""
+        params, actor_opt, _, actor_aux = gradient_step(
+            ipg_policy_loss,
+            self.actor_optimizer,
+            state.params,
+            state.actor_opt_state,
+            self.networks,
+            batch,
+            replay_obs,
+            self.config,
+        )
+        params, baseline_opt, value_loss, _ = gradient_step(
+            baseline_loss,
+            self.baseline_optimizer,
+            params,
+            state.baseline_opt_state,
+            self.networks,
+            batch,
+        )
+        state = state.replace(
+            params=params, actor_opt_state=actor_opt, baseline_opt_state=baseline_opt
+        )
+        return state, {**prefixed(actor_aux, "actor"), "baseline/loss": value_loss}
+
+    def _critic_step(self, state: IPGState, replay: Transition) -> tuple[IPGState, jax.Array]:
+        """One TD(0) step on the replay batch, then the polyak step of the target."""
+        params, critic_opt, loss, _ = gradient_step(
+            ipg_critic_loss,
+            self.critic_optimizer,
+            state.params,
+            state.critic_opt_state,
+            self.networks,
+            state.target_params,
+            replay,
+            self.config.gamma,
+        )
+        target = polyak_update(state.target_params, target_subset(params), self.config.target_keep)
+        state = state.replace(params=params, critic_opt_state=critic_opt, target_params=target)
+        return state, loss
+
+
+def make_ipg(
+    config: IPGConfig, obs_space: gymnasium.spaces.Box, action_space: gymnasium.spaces.Box
+) -> IPGAgent:
+    """Builds IPG for gymnasium Box spaces (validated by ``onpolicy.check_spaces``)."""
+    obs_shape, action_dim = check_spaces("make_ipg", config.network, obs_space, action_space)
+    networks = make_networks(config.network, action_dim)
+    example = params_structure(networks, obs_shape, action_dim)
+    lr, eps = config.learning_rate, config.adam_eps
+    return IPGAgent(
+        config=config,
+        networks=networks,
+        actor_optimizer=make_loss_optimizer(example, ("torso", "actor"), lr, eps),
+        baseline_optimizer=make_loss_optimizer(example, ("torso", "baseline"), lr, eps),
+        critic_optimizer=make_loss_optimizer(example, ("torso", "critic"), lr, eps),
+        obs_shape=obs_shape,
+        action_dim=action_dim,
+    )

@@ -1,0 +1,314 @@
+"""What PPO and IPG share: config and space checks, the season's advantages and old
+log-probs, the per-epoch minibatch scan, the policy statistics and the baseline loss.
+
+A season is one ``Transition [T, E]`` rollout (SPEC §4: 1024 env steps per seed). Its
+advantages, lambda-returns and old log-probs are computed once at the start of the update
+from the params that collected it: params only change at the end of a season, so they *are*
+the behaviour policy's. The ``T * E`` steps are then flattened and every epoch draws a fresh
+random permutation split into ``num_minibatches`` equal minibatches (the original shuffled
+the order of 8 contiguous blocks once per season and reused it in all epochs; a fresh
+permutation per epoch decorrelates the minibatches).
+
+Likelihood ratios are evaluated on the stored env action ``Transition.action``, i.e. the
+*clipped* Gaussian sample, under the unclipped Gaussian density, as the original did (it
+stored the clipped action and evaluated the Normal log-prob of it). This keeps ``update`` a
+function of the plain ``Transition``; the bias only concerns dimensions at the action bound,
+where old and new densities are evaluated at the same clipped point.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import partial
+from typing import Any, NamedTuple
+
+import chex
+import gymnasium
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxvis.losses import gae, mse_loss, normalize_advantages
+from jaxvis.networks import (
+    NetworkConfig,
+    Networks,
+    gaussian_entropy,
+    gaussian_log_prob_per_dim,
+    sample_clipped_gaussian,
+)
+from jaxvis.types import Metrics, Params, PRNGKey, Transition
+
+StepFn = Callable[[Any, Any], tuple[Any, Metrics]]
+
+
+class SeasonBatch(NamedTuple):
+    """A flattened season ``[N = T * E]``, fixed for the whole update.
+
+    Attributes:
+        obs: uint8 ``[N, (F,) H, W, C]``.
+        action: float32 ``[N, A]`` stored (clipped) env actions.
+        log_pi_old: float32 ``[N]`` joint, or ``[N, A]`` per-dimension, behaviour log-probs.
+        signal: float32 ``[N]`` learning signal (normalised advantage; IPG may subtract its
+            control variate first).
+        target: float32 ``[N]`` lambda-returns, the baseline's regression targets.
+    """
+
+    obs: jax.Array
+    action: jax.Array
+    log_pi_old: jax.Array
+    signal: jax.Array
+    target: jax.Array
+
+
+def check_field(owner: str, name: str, value: Any, ok: bool, allowed: str) -> None:
+    """Raises ValueError ``'<owner>.<name>=<value> is not allowed; allowed: <allowed>'``."""
+    if not ok:
+        raise ValueError(f"{owner}.{name}={value!r} is not allowed; allowed: {allowed}")
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def check_onpolicy_fields(config: Any) -> None:
+    """Validates the fields PPOConfig and IPGConfig share (ValueError names the field)."""
+    owner = type(config).__name__
+    for name in ("gamma", "gae_lambda"):
+        value = getattr(config, name)
+        check_field(owner, name, value, 0.0 <= value <= 1.0, "a float in [0, 1]")
+    for name in ("learning_rate", "adam_eps", "clip_epsilon"):
+        value = getattr(config, name)
+        check_field(owner, name, value, value > 0, "a float > 0")
+    check_field(owner, "entropy_coef", config.entropy_coef, config.entropy_coef >= 0, ">= 0")
+    for name in ("num_epochs", "num_minibatches", "season_steps"):
+        value = getattr(config, name)
+        check_field(owner, name, value, _is_int(value) and value >= 1, "an int >= 1")
+    check_field(
+        owner,
+        "season_steps",
+        config.season_steps,
+        config.season_steps % config.num_minibatches == 0,
+        f"a multiple of num_minibatches={config.num_minibatches}",
+    )
+
+
+def check_onpolicy_network(owner: str, network: NetworkConfig, heads: tuple[str, ...]) -> None:
+    """The network must have ``heads``, the clipped Gaussian policy, no batch norm, no goals."""
+    check_field(
+        owner,
+        "network.policy",
+        network.policy,
+        network.policy == "clipped_gaussian",
+        "'clipped_gaussian' (the tanh-squashed policy is SAC's)",
+    )
+    missing = [h for h in heads if h not in network.heads]
+    check_field(owner, "network.heads", network.heads, not missing, f"a tuple containing {heads}")
+    check_field(
+        owner,
+        "network.norm",
+        network.norm,
+        network.norm != "batch",
+        "'auto', 'affine' or 'none' (the running batch statistics are not updated here)",
+    )
+    check_field(
+        owner,
+        "network.goal_conditioned",
+        network.goal_conditioned,
+        not network.goal_conditioned,
+        "False (the on-policy update takes plain Transitions without goals)",
+    )
+
+
+def check_spaces(
+    owner: str, network: NetworkConfig, obs_space: Any, action_space: Any
+) -> tuple[tuple[int, ...], int]:
+    """Validates the env spaces against ``network``; returns ``(obs_shape, action_dim)``.
+
+    Observations: uint8 Box ``(H, W, C)``, or ``(F, H, W, C)`` with ``F == frame_stack``.
+    Actions: a 1-D float Box with symmetric bounds equal to ``network.action_bound``.
+    """
+    if not isinstance(obs_space, gymnasium.spaces.Box) or obs_space.dtype != np.uint8:
+        raise ValueError(f"{owner}: obs_space must be a uint8 Box, got {obs_space!r}")
+    rank = 3 if network.frame_stack == 1 else 4
+    shape = tuple(obs_space.shape)
+    if len(shape) != rank or (rank == 4 and shape[0] != network.frame_stack):
+        raise ValueError(
+            f"{owner}: obs_space.shape={shape} does not match network.frame_stack="
+            f"{network.frame_stack}; allowed: (H, W, C) for 1, (F, H, W, C) with F = frame_stack"
+        )
+    if not isinstance(action_space, gymnasium.spaces.Box) or len(action_space.shape) != 1:
+        raise ValueError(f"{owner}: action_space must be a 1-D Box, got {action_space!r}")
+    bound = network.action_bound
+    if not (np.all(action_space.high == bound) and np.all(action_space.low == -bound)):
+        raise ValueError(
+            f"{owner}: action_space bounds [{action_space.low}, {action_space.high}] must be "
+            f"symmetric and equal to network.action_bound={bound}"
+        )
+    return shape, int(action_space.shape[0])
+
+
+def check_rollout(rollout: Transition, obs_shape: tuple[int, ...], action_dim: int) -> None:
+    """Shape/dtype checks of a time-major ``Transition [T, E]`` at the update's entry."""
+    chex.assert_rank([rollout.reward, rollout.terminated, rollout.truncated], 2)
+    t_e = rollout.reward.shape
+    chex.assert_shape([rollout.obs, rollout.next_obs], (*t_e, *obs_shape))
+    chex.assert_shape(rollout.action, (*t_e, action_dim))
+    chex.assert_type([rollout.obs, rollout.next_obs], jnp.uint8)
+    chex.assert_type([rollout.action, rollout.reward], float)
+
+
+def init_params(
+    networks: Networks, key: PRNGKey, obs_shape: tuple[int, ...], action_dim: int
+) -> Params:
+    """Shared params from zero examples of one observation and one action."""
+    obs = jnp.zeros(obs_shape, jnp.uint8)
+    return networks.init(key, obs, jnp.zeros((action_dim,), jnp.float32))
+
+
+def params_structure(networks: Networks, obs_shape: tuple[int, ...], action_dim: int) -> Any:
+    """The params tree as ``ShapeDtypeStruct`` s (no compute), to build the optimisers."""
+    init = partial(init_params, networks, obs_shape=obs_shape, action_dim=action_dim)
+    return jax.eval_shape(init, jax.random.key(0))
+
+
+def clipped_mean(networks: Networks, params: Params, f_s: jax.Array) -> jax.Array:
+    """``mu(s) = clip(mean, -bound, bound)`` ``[..., A]`` from torso features ``[..., F]``."""
+    mean, _ = networks.actor_apply(params, f_s)
+    bound = networks.config.action_bound
+    return jnp.clip(mean, -bound, bound)
+
+
+def deterministic_action(networks: Networks, params: Params, obs: jax.Array) -> jax.Array:
+    """The deterministic action, the clipped Gaussian mean ``[..., A]``, from images."""
+    return clipped_mean(networks, params, networks.features(params, obs))
+
+
+def clipped_gaussian_act(
+    networks: Networks, params: Params, obs: jax.Array, key: PRNGKey, deterministic: bool
+) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """Env actions ``[B, A]``: ``clip(u, -bound, bound)``, ``u ~ N(mu, sigma)``, or the
+    clipped mean when ``deterministic``. ``extras['raw_action']`` is ``u`` (the mean when
+    deterministic)."""
+    if deterministic:
+        action = deterministic_action(networks, params, obs)
+        return action, {"raw_action": action}
+    mean, log_std = networks.actor(params, obs)
+    action, raw = sample_clipped_gaussian(key, mean, log_std, networks.config.action_bound)
+    return action, {"raw_action": raw}
+
+
+def policy_log_prob(
+    networks: Networks, params: Params, obs: jax.Array, action: jax.Array, per_dimension: bool
+) -> tuple[jax.Array, jax.Array]:
+    """``(log pi(a|s), log_std)``: log-probs ``[B]`` (joint) or ``[B, A]``, log-std ``[B, A]``."""
+    mean, log_std = networks.actor(params, obs)
+    log_pi = gaussian_log_prob_per_dim(action, mean, log_std)
+    return (log_pi if per_dimension else jnp.sum(log_pi, axis=-1)), log_std
+
+
+def policy_stats(
+    log_pi: jax.Array, log_pi_old: jax.Array, log_std: jax.Array, epsilon: float
+) -> Metrics:
+    """Diagnostics of one actor step.
+
+    ``approx_kl`` is the non-negative estimator ``mean((rho - 1) - log rho)`` of
+    KL(old || new) on the joint log-probs; ``clip_fraction`` the fraction of ratios (per
+    dimension where the ratios are) outside ``[1 - eps, 1 + eps]``; ``entropy`` the mean joint
+    Gaussian entropy (differentiable, for an entropy bonus).
+    """
+    log_ratio = jax.lax.stop_gradient(log_pi - log_pi_old)
+    joint = log_ratio if log_ratio.ndim == 1 else jnp.sum(log_ratio, axis=-1)
+    return {
+        "approx_kl": jnp.mean(jnp.expm1(joint) - joint),
+        "clip_fraction": jnp.mean(jnp.abs(jnp.expm1(log_ratio)) > epsilon),
+        "entropy": jnp.mean(gaussian_entropy(log_std)),
+    }
+
+
+def baseline_loss(
+    params: Params, networks: Networks, batch: SeasonBatch
+) -> tuple[jax.Array, Metrics]:
+    """``mean((G^lambda - V(s))^2)`` on a minibatch, element-wise ``[B]`` against ``[B]``."""
+    return mse_loss(networks.value(params, batch.obs), batch.target), {}
+
+
+def season_advantages(
+    networks: Networks,
+    params: Params,
+    rollout: Transition,
+    gamma: float,
+    gae_lambda: float,
+    time_limit_as_terminal: bool,
+) -> tuple[jax.Array, jax.Array]:
+    """GAE per env (vmapped over ``E``) from the baseline; returns ``(A, G^lambda)`` ``[T, E]``.
+
+    ``V(s'_t)`` is evaluated on the stored true ``next_obs``, so truncated steps bootstrap
+    from their final observation (``jaxvis.losses.returns``); ``time_limit_as_terminal``
+    reproduces the original, which treated time limits as terminal.
+    """
+    v_tm1 = networks.value(params, rollout.obs)
+    v_t = networks.value(params, rollout.next_obs)
+    gae_fn = partial(
+        gae, gamma=gamma, lambda_=gae_lambda, time_limit_as_terminal=time_limit_as_terminal
+    )
+    adv = jax.vmap(gae_fn, in_axes=1, out_axes=1)(
+        rollout.reward, rollout.terminated, rollout.truncated, v_tm1, v_t
+    )
+    return jax.lax.stop_gradient(adv), jax.lax.stop_gradient(adv + v_tm1)
+
+
+def flatten_season(tree: Any) -> Any:
+    """``[T, E, ...] -> [T * E, ...]`` on every leaf (time-major order)."""
+    return jax.tree.map(lambda x: jnp.reshape(x, (-1, *x.shape[2:])), tree)
+
+
+def make_season_batch(
+    networks: Networks,
+    params: Params,
+    rollout: Transition,
+    signal: jax.Array,
+    target: jax.Array,
+    per_dimension: bool,
+) -> SeasonBatch:
+    """Flattens the season and adds the behaviour log-probs and the normalised signal.
+
+    Args:
+        signal: ``[T, E]`` raw learning signal (advantages), normalised here over the season.
+        target: ``[T, E]`` lambda-returns.
+    """
+    obs, action = flatten_season((rollout.obs, rollout.action))
+    log_pi_old, _ = policy_log_prob(networks, params, obs, action, per_dimension)
+    return SeasonBatch(
+        obs=obs,
+        action=action,
+        log_pi_old=jax.lax.stop_gradient(log_pi_old),
+        signal=normalize_advantages(signal.reshape(-1)),
+        target=target.reshape(-1),
+    )
+
+
+def minibatch_indices(key: PRNGKey, num_samples: int, num_minibatches: int) -> jax.Array:
+    """A random permutation of ``num_samples`` split into int32 ``[M, num_samples / M]``."""
+    if num_samples % num_minibatches:
+        raise ValueError(
+            f"the season has T * E = {num_samples} steps, not divisible by "
+            f"num_minibatches={num_minibatches}"
+        )
+    order = jax.random.permutation(key, num_samples).astype(jnp.int32)
+    return order.reshape(num_minibatches, -1)
+
+
+def _take_step(step_fn: StepFn, batch: SeasonBatch, carry: Any, idx: jax.Array):
+    return step_fn(carry, jax.tree.map(lambda x: x[idx], batch))
+
+
+def scan_minibatches(
+    step_fn: StepFn, carry: Any, batch: SeasonBatch, key: PRNGKey, num_minibatches: int
+) -> tuple[Any, Metrics]:
+    """One epoch: ``step_fn(carry, minibatch)`` on each minibatch of a fresh permutation.
+
+    Returns the final carry and the metrics averaged over the minibatches.
+    """
+    idx = minibatch_indices(key, batch.signal.shape[0], num_minibatches)
+    carry, metrics = jax.lax.scan(partial(_take_step, step_fn, batch), carry, idx)
+    return carry, jax.tree.map(jnp.mean, metrics)

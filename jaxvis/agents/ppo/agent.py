@@ -1,0 +1,178 @@
+"""PPO: a clipped-Gaussian actor and a V baseline on one shared torso (SPEC §4).
+
+One ``update`` consumes one season ``Transition [T, E]``: GAE per env from the baseline
+(advantages normalised over the season, lambda-returns as V targets, both fixed for the
+update), then ``num_epochs`` epochs of ``num_minibatches`` minibatches; on each minibatch one
+actor step (clipped surrogate, ``('torso', 'actor')``) then one baseline step (MSE,
+``('torso', 'baseline')``), each with its own Adam state, as the original. The behaviour
+log-probs are computed at the start of the update from the unchanged params, which are the
+ones that collected the season (see ``jaxvis.agents.onpolicy`` for the action they use).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import partial
+
+import chex
+import gymnasium
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from jaxvis.agents.base import gradient_step, make_loss_optimizer, prefixed
+from jaxvis.agents.onpolicy import (
+    SeasonBatch,
+    baseline_loss,
+    check_rollout,
+    check_spaces,
+    clipped_gaussian_act,
+    init_params,
+    make_season_batch,
+    params_structure,
+    policy_log_prob,
+    policy_stats,
+    scan_minibatches,
+    season_advantages,
+)
+from jaxvis.agents.ppo.config import PPOConfig
+from jaxvis.losses.policy import clipped_surrogate_loss
+from jaxvis.networks import Networks, make_networks
+from jaxvis.types import Metrics, Params, PRNGKey, Transition
+
+
+@struct.dataclass
+class PPOState:
+    """Arrays only; the same structure for every config.
+
+    Attributes:
+        params: shared params ``{'torso', 'actor', 'baseline'}``.
+        actor_opt_state: Adam state of the actor loss.
+        baseline_opt_state: Adam state of the baseline loss.
+        step: int32 ``[]`` updates (seasons) done.
+    """
+
+    params: Params
+    actor_opt_state: optax.OptState
+    baseline_opt_state: optax.OptState
+    step: jax.Array
+
+
+def ppo_actor_loss(
+    params: Params, networks: Networks, batch: SeasonBatch, config: PPOConfig
+) -> tuple[jax.Array, Metrics]:
+    """``L_clip - c_H H(pi)`` on a minibatch ``[B]`` (Schulman et al. 2017, eqs. 7 and 9).
+
+    Returns the scalar loss and ``{'loss', 'approx_kl', 'clip_fraction', 'entropy'}``.
+    """
+    per_dim = config.per_dimension_ratio
+    log_pi, log_std = policy_log_prob(networks, params, batch.obs, batch.action, per_dim)
+    surrogate = clipped_surrogate_loss(
+        log_pi, batch.log_pi_old, batch.signal, config.clip_epsilon, per_dim
+    )
+    stats = policy_stats(log_pi, batch.log_pi_old, log_std, config.clip_epsilon)
+    loss = surrogate - config.entropy_coef * stats["entropy"]
+    return loss, {"loss": loss, **stats}
+
+
+@dataclass(frozen=True)
+class PPOAgent:
+    """Static bundle (config, networks, optimisers, example shapes) of pure functions.
+
+    Build it with :func:`make_ppo`; satisfies ``jaxvis.agents.base.Agent`` with
+    ``BatchT = Transition [T, E]``.
+    """
+
+    config: PPOConfig
+    networks: Networks
+    actor_optimizer: optax.GradientTransformation
+    baseline_optimizer: optax.GradientTransformation
+    obs_shape: tuple[int, ...]
+    action_dim: int
+
+    def init(self, key: PRNGKey) -> PPOState:
+        """Fresh params (shared torso) and one Adam state per loss."""
+        params = init_params(self.networks, key, self.obs_shape, self.action_dim)
+        return PPOState(
+            params=params,
+            actor_opt_state=self.actor_optimizer.init(params),
+            baseline_opt_state=self.baseline_optimizer.init(params),
+            step=jnp.zeros((), jnp.int32),
+        )
+
+    def act(
+        self, state: PPOState, obs: jax.Array, key: PRNGKey, deterministic: bool = False
+    ) -> tuple[jax.Array, dict[str, jax.Array]]:
+        """Env actions ``[B, A]`` for uint8 ``obs [B, ...]`` (``onpolicy.clipped_gaussian_act``)."""
+        chex.assert_rank(obs, 1 + len(self.obs_shape))
+        return clipped_gaussian_act(self.networks, state.params, obs, key, deterministic)
+
+    def update(
+        self, state: PPOState, rollout: Transition, key: PRNGKey
+    ) -> tuple[PPOState, Metrics]:
+        """One season's update on ``rollout`` ``[T, E]`` (any ``T * E`` divisible by
+        ``num_minibatches``). Metrics are means over all minibatch steps."""
+        check_rollout(rollout, self.obs_shape, self.action_dim)
+        cfg = self.config
+        adv, target = season_advantages(
+            self.networks,
+            state.params,
+            rollout,
+            cfg.gamma,
+            cfg.gae_lambda,
+            cfg.time_limit_as_terminal,
+        )
+        batch = make_season_batch(
+            self.networks, state.params, rollout, adv, target, cfg.per_dimension_ratio
+        )
+        keys = jax.random.split(key, cfg.num_epochs)
+        state, metrics = jax.lax.scan(partial(self._epoch, batch), state, keys)
+        return state.replace(step=state.step + 1), jax.tree.map(jnp.mean, metrics)
+
+    def _epoch(self, batch: SeasonBatch, state: PPOState, key: PRNGKey) -> tuple[PPOState, Metrics]:
+        return scan_minibatches(
+            self._minibatch_step, state, batch, key, self.config.num_minibatches
+        )
+
+    def _minibatch_step(self, state: PPOState, batch: SeasonBatch) -> tuple[PPOState, Metrics]:
+        """One actor step, then one baseline step (the original's order)."""
+        params, actor_opt, _, actor_aux = gradient_step(
+            ppo_actor_loss,
+            self.actor_optimizer,
+            state.params,
+            state.actor_opt_state,
+            self.networks,
+            batch,
+            self.config,
+        )
+        params, baseline_opt, value_loss, _ = gradient_step(
+            baseline_loss,
+            self.baseline_optimizer,
+            params,
+            state.baseline_opt_state,
+            self.networks,
+            batch,
+        )
+        state = state.replace(
+            params=params, actor_opt_state=actor_opt, baseline_opt_state=baseline_opt
+        )
+        return state, {**prefixed(actor_aux, "actor"), "baseline/loss": value_loss}
+
+
+def make_ppo(
+    config: PPOConfig, obs_space: gymnasium.spaces.Box, action_space: gymnasium.spaces.Box
+) -> PPOAgent:
+    """Builds PPO for gymnasium Box spaces (validated by ``onpolicy.check_spaces``)."""
+    obs_shape, action_dim = check_spaces("make_ppo", config.network, obs_space, action_space)
+    networks = make_networks(config.network, action_dim)
+    example = params_structure(networks, obs_shape, action_dim)
+    lr, eps = config.learning_rate, config.adam_eps
+    return PPOAgent(
+        config=config,
+        networks=networks,
+        actor_optimizer=make_loss_optimizer(example, ("torso", "actor"), lr, eps),
+        baseline_optimizer=make_loss_optimizer(example, ("torso", "baseline"), lr, eps),
+        obs_shape=obs_shape,
+        action_dim=action_dim,
+    )

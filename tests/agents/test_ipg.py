@@ -1,0 +1,310 @@
+"""IPG: config, the off-policy weight, the update contract, the TD target with the target
+network, the control variate, losses falling on a fixed batch, and learning on ImageReach."""
+
+import functools
+import time
+
+import chex
+import gymnasium
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from probe import Collector, make_reach_env, success_rate
+
+from jaxvis import replay
+from jaxvis.agents.ipg import IPGBatch, IPGConfig, ipg_critic_loss, ipg_policy_loss, make_ipg
+from jaxvis.agents.ipg.agent import control_variate, target_subset
+from jaxvis.agents.onpolicy import clipped_mean
+from jaxvis.networks import NetworkConfig
+from jaxvis.types import Transition
+
+IMAGE = (8, 8, 3)
+OBS = gymnasium.spaces.Box(0, 255, IMAGE, np.uint8)
+ACTIONS = gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
+T, E, EPOCHS, REPLAY = 4, 2, 2, 4
+
+
+def small_network(**overrides) -> NetworkConfig:
+    widths = dict(
+        conv_filters=(4, 4),
+        torso_hidden=(16, 8),
+        actor_hidden=(8,),
+        value_hidden=(8,),
+        q_state_hidden=(8,),
+        q_action_hidden=(8,),
+        q_hidden=(8,),
+    )
+    return NetworkConfig(**{"num_q": 1, **widths, **overrides})
+
+
+def small_config(**overrides) -> IPGConfig:
+    fields = dict(
+        network=small_network(),
+        season_steps=T * E,
+        num_epochs=EPOCHS,
+        num_minibatches=2,
+        replay_batch_size=REPLAY,
+        gamma=0.9,
+    )
+    return IPGConfig(**{**fields, **overrides})
+
+
+def make_agent(**overrides):
+    return make_ipg(small_config(**overrides), OBS, ACTIONS)
+
+
+@functools.cache
+def default_agent():
+    return make_agent()
+
+
+def make_transitions(seed: int, lead: tuple[int, int]) -> Transition:
+    """Random transitions ``[lead]``; every third (flat index) a rewarded termination, the
+    next one a truncation."""
+    rng = np.random.default_rng(seed)
+    images = lambda: rng.integers(0, 256, (*lead, *IMAGE), dtype=np.uint8)  # noqa: E731
+    flags = np.arange(np.prod(lead)).reshape(lead) % 3
+    terminated, truncated = flags == 0, flags == 1
+    reward = np.where(terminated, 1.0, 0.0).astype(np.float32)
+    action = rng.uniform(-1, 1, (*lead, 2)).astype(np.float32)
+    return Transition(images(), action, reward, images(), terminated, truncated)
+
+
+def make_batch(seed: int = 0) -> IPGBatch:
+    return IPGBatch(make_transitions(seed, (T, E)), make_transitions(seed + 100, (EPOCHS, REPLAY)))
+
+
+def leaves_differ(a, b) -> bool:
+    pairs = zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
+    return not all(bool(jnp.all(x == y)) for x, y in pairs)
+
+
+# ---- config ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        ({"nu": 1.5}, r"IPGConfig.nu=1.5 is not allowed; allowed: a float in \[0, 1\]"),
+        ({"target_keep": -0.1}, r"IPGConfig.target_keep=-0.1"),
+        ({"off_policy_scale": "half"}, r"IPGConfig.off_policy_scale='half'.*'correct'"),
+        ({"replay_batch_size": 0}, r"IPGConfig.replay_batch_size=0"),
+        ({"gamma": 2.0}, r"IPGConfig.gamma=2.0"),
+        ({"num_minibatches": 3}, r"IPGConfig.season_steps=8"),
+        ({"network": small_network(num_q=2)}, r"IPGConfig.network.num_q=2 .*allowed: 1"),
+        ({"network": small_network(heads=("actor", "baseline"))}, r"network.heads"),
+        ({"network": small_network(policy="tanh_gaussian")}, r"network.policy"),
+        ({"network": small_network(goal_conditioned=True)}, r"network.goal_conditioned"),
+    ],
+)
+def test_config_rejects_bad_values(overrides, match):
+    with pytest.raises(ValueError, match=match):
+        small_config(**overrides)
+
+
+def test_defaults_paper_table_and_off_policy_weight():
+    config = IPGConfig()
+    assert (config.gamma, config.learning_rate, config.nu, config.target_keep) == (
+        0.993,
+        2e-4,
+        0.2,
+        0.995,
+    )
+    assert (config.num_epochs, config.num_minibatches, config.replay_batch_size) == (20, 8, 128)
+    assert config.network.num_q == 1 and config.off_policy_weight == 0.2
+    assert IPGConfig(off_policy_scale="original").off_policy_weight == 0.2 / 128
+    assert IPGConfig(control_variate=True).off_policy_weight == 1.0  # Gu et al. Alg. 1: b = 1
+    paper = IPGConfig.paper_table()
+    assert (paper.gamma, paper.learning_rate) == (0.995, 0.002)
+
+
+def test_make_ipg_rejects_bad_spaces():
+    with pytest.raises(ValueError, match="symmetric"):
+        make_ipg(small_config(), OBS, gymnasium.spaces.Box(0.0, 1.0, (2,), np.float32))
+
+
+# ---- update contract -------------------------------------------------------------------------
+
+
+def test_init_is_finite_and_the_target_is_a_copy():
+    state = default_agent().init(jax.random.key(0))
+    assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(state))
+    assert set(state.target_params) == {"torso", "actor", "critic"}
+    chex.assert_trees_all_equal(state.target_params, target_subset(state.params))
+
+
+def test_update_keeps_structure_shapes_dtypes_and_traces_once():
+    agent = default_agent()
+    update = jax.jit(chex.assert_max_traces(agent.update, n=1))
+    state = agent.init(jax.random.key(0))
+    new = state
+    for i in range(3):
+        new, metrics = update(new, make_batch(i), jax.random.key(i))
+    chex.assert_trees_all_equal_shapes_and_dtypes(state, new)
+    assert int(new.step) == 3
+    assert {"actor/loss", "actor/approx_kl", "actor/q_mu", "baseline/loss", "critic/loss"} <= set(
+        metrics
+    )
+    assert all(m.shape == () and bool(jnp.isfinite(m)) for m in metrics.values())
+    # The target moved towards the online params, but only by polyak steps.
+    assert leaves_differ(new.target_params, state.target_params)
+    assert leaves_differ(new.target_params, target_subset(new.params))
+
+
+def test_replay_must_have_one_batch_per_epoch():
+    agent = default_agent()
+    batch = IPGBatch(make_transitions(0, (T, E)), make_transitions(1, (EPOCHS + 1, REPLAY)))
+    with pytest.raises(AssertionError):
+        agent.update(agent.init(jax.random.key(0)), batch, jax.random.key(0))
+
+
+def test_same_key_same_state_different_key_different_state():
+    agent = default_agent()
+    update = jax.jit(agent.update)
+    state, batch = agent.init(jax.random.key(0)), make_batch()
+    a, _ = update(state, batch, jax.random.key(1))
+    b, _ = update(state, batch, jax.random.key(1))
+    c, _ = update(state, batch, jax.random.key(2))
+    chex.assert_trees_all_equal(a, b)
+    assert leaves_differ(a, c)
+
+
+def test_td_target_uses_the_target_network_and_bootstraps_truncation():
+    agent = default_agent()
+    state = agent.init(jax.random.key(0))
+    replay_batch = make_transitions(3, (EPOCHS, REPLAY))
+    replay_batch = jax.tree.map(lambda x: x[1], replay_batch)  # one [B] batch, both flags set
+    assert replay_batch.terminated.any() and replay_batch.truncated.any()
+    online = agent.init(jax.random.key(5)).params  # a different online network
+    loss, _ = ipg_critic_loss(online, agent.networks, state.target_params, replay_batch, 0.9)
+    nets, target = agent.networks, state.target_params
+    f_next = nets.features(target, replay_batch.next_obs)
+    q_next = nets.q_apply(target, f_next, clipped_mean(nets, target, f_next))[..., 0]
+    # y = r + 0.9 (1 - terminated) Q'(s', mu'(s')): terminated rows do not bootstrap,
+    # truncated ones do.
+    y = replay_batch.reward + 0.9 * (1.0 - replay_batch.terminated) * q_next
+    q = nets.q(online, replay_batch.obs, replay_batch.action)[..., 0]
+    np.testing.assert_allclose(loss, jnp.mean(jnp.square(y - q)), rtol=1e-5)
+
+
+def test_control_variate_is_the_action_gradient_taylor_term():
+    agent = default_agent()
+    params = agent.init(jax.random.key(0)).params
+    obs = make_transitions(0, (T, E)).obs[0]
+    f_s = agent.networks.features(params, obs)
+    mu = clipped_mean(agent.networks, params, f_s)
+    action = jnp.array([[0.5, -0.5], [-1.0, 1.0]])
+    cv = control_variate(agent.networks, params, obs, action)
+    # Row by row: grad_a Q(s_b, a) at mu_b, dotted with (a_b - mu_b).
+    for b in range(E):
+        q_b = lambda a, b=b: agent.networks.q_apply(params, f_s[b], a)[0]  # noqa: E731
+        expected = jnp.dot(jax.grad(q_b)(mu[b]), action[b] - mu[b])
+        np.testing.assert_allclose(cv[b], expected, rtol=1e-5, atol=1e-7)
+
+
+def test_dpg_term_trains_the_torso_through_mu_only_by_default():
+    batch = make_batch()
+    grads = {}
+    for through_state in (False, True):
+        agent = make_agent(nu=1.0, dpg_through_critic_state=through_state)
+        params = agent.init(jax.random.key(0)).params
+        season = agent._season_batch(params, batch.rollout)
+        grad_fn = jax.grad(ipg_policy_loss, has_aux=True)
+        grads[through_state], _ = grad_fn(
+            params, agent.networks, season, batch.replay.obs[0], agent.config
+        )
+    # Same actor-head gradient (it only enters through mu), different torso gradient.
+    chex.assert_trees_all_close(grads[False]["actor"], grads[True]["actor"], rtol=1e-5)
+    assert leaves_differ(grads[False]["torso"], grads[True]["torso"])
+
+
+@pytest.mark.parametrize("control", [False, True])
+def test_losses_fall_on_a_fixed_batch(control):
+    agent = make_agent(control_variate=control, learning_rate=1e-3)
+    update = jax.jit(agent.update)
+    state, batch = agent.init(jax.random.key(0)), make_batch()
+    history = []
+    for i in range(3):
+        state, metrics = update(state, batch, jax.random.key(i))
+        history.append(metrics)
+    assert history[-1]["baseline/loss"] < history[0]["baseline/loss"]
+    assert history[-1]["critic/loss"] < history[0]["critic/loss"]
+    assert history[-1]["actor/loss"] < history[0]["actor/loss"]
+
+
+def test_act_deterministic_is_the_clipped_mean():
+    agent = default_agent()
+    state = agent.init(jax.random.key(0))
+    obs = make_transitions(0, (T, E)).obs[0]
+    mode, _ = agent.act(state, obs, jax.random.key(1), deterministic=True)
+    mean, _ = agent.networks.actor(state.params, obs)
+    np.testing.assert_allclose(mode, jnp.clip(mean, -1.0, 1.0))
+    action, _ = agent.act(state, obs, jax.random.key(1))
+    assert action.shape == (E, 2) and bool(jnp.all(jnp.abs(action) <= 1.0))
+
+
+# ---- learning --------------------------------------------------------------------------------
+
+REACH_ENVS, REACH_STEPS, REACH_SEASONS, REACH_EPOCHS, REACH_REPLAY = 32, 16, 100, 4, 64
+# Random actions succeed in about 8 % of episodes; measured 0.38 with this seed (see report).
+IPG_REACH_THRESHOLD = 0.3
+
+
+def replay_functions(example: Transition):
+    """Jitted host helpers: add a season ``[T, E]`` step by step; sample ``[epochs, B]``."""
+
+    def add_season(buffer, rollout):
+        return jax.lax.scan(lambda b, step: (replay.add(b, step), None), buffer, rollout)[0]
+
+    def sample_epochs(buffer, key):
+        keys = jax.random.split(key, REACH_EPOCHS)
+        return jax.vmap(lambda k: replay.sample(buffer, k, REACH_REPLAY))(keys)
+
+    buffer = replay.init(example, capacity=20_000, num_envs=REACH_ENVS)
+    return buffer, jax.jit(add_season), jax.jit(sample_epochs)
+
+
+@pytest.mark.slow
+def test_ipg_learns_image_reach():
+    """Budget: 100 seasons of 32 envs x 16 steps (51 200 env steps), about 60 s of CPU."""
+    env = make_reach_env(REACH_ENVS, {"step_size": 0.3})
+    network = small_network(
+        conv_filters=(8, 8, 8),
+        torso_hidden=(32, 32),
+        actor_hidden=(32,),
+        value_hidden=(32,),
+        q_state_hidden=(16,),
+        q_action_hidden=(16,),
+        q_hidden=(32,),
+        log_std_init=-0.5,
+    )
+    config = IPGConfig(
+        network=network,
+        season_steps=REACH_ENVS * REACH_STEPS,
+        num_epochs=REACH_EPOCHS,
+        num_minibatches=4,
+        replay_batch_size=REACH_REPLAY,
+        learning_rate=1e-3,
+        gamma=0.9,
+        gae_lambda=0.9,
+    )
+    agent = make_ipg(config, env.single_observation_space, env.single_action_space)
+    key, init_key = jax.random.split(jax.random.key(0))
+    state = agent.init(init_key)
+    collector, update = Collector(env, agent.act, seed=0), jax.jit(agent.update)
+    buffer = add_season = sample_epochs = None
+    start = time.perf_counter()
+    for _ in range(REACH_SEASONS):
+        rollout, key = collector.collect(state, key, REACH_STEPS)
+        if buffer is None:
+            buffer, add_season, sample_epochs = replay_functions(
+                jax.tree.map(lambda x: x[0, 0], rollout)
+            )
+        buffer = add_season(buffer, rollout)
+        key, sample_key, update_key = jax.random.split(key, 3)
+        batch = IPGBatch(rollout, sample_epochs(buffer, sample_key))
+        state, _ = update(state, batch, update_key)
+    rate = success_rate(agent, state, episodes=50)
+    print(f"IPG ImageReach: success {rate:.2f} after {time.perf_counter() - start:.0f} s")
+    assert rate >= IPG_REACH_THRESHOLD

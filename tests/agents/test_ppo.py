@@ -1,0 +1,266 @@
+"""PPO and the shared on-policy pieces: config, spaces, season targets, the update contract,
+losses falling on a fixed season, and learning on ImageReach."""
+
+import functools
+import time
+
+import chex
+import gymnasium
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from probe import Collector, make_reach_env, success_rate
+
+from jaxvis.agents.onpolicy import make_season_batch, minibatch_indices, season_advantages
+from jaxvis.agents.ppo import PPOConfig, make_ppo, ppo_actor_loss
+from jaxvis.networks import NetworkConfig
+from jaxvis.types import Transition
+
+IMAGE = (8, 8, 3)
+OBS = gymnasium.spaces.Box(0, 255, IMAGE, np.uint8)
+ACTIONS = gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
+T, E = 4, 2
+
+
+def small_network(**overrides) -> NetworkConfig:
+    widths = dict(conv_filters=(4, 4), torso_hidden=(16, 8), actor_hidden=(8,), value_hidden=(8,))
+    return NetworkConfig(**{"heads": ("actor", "baseline"), **widths, **overrides})
+
+
+def small_config(**overrides) -> PPOConfig:
+    fields = dict(
+        network=small_network(), season_steps=T * E, num_epochs=2, num_minibatches=2, gamma=0.9
+    )
+    return PPOConfig(**{**fields, **overrides})
+
+
+def make_agent(**overrides):
+    return make_ppo(small_config(**overrides), OBS, ACTIONS)
+
+
+@functools.cache
+def default_agent():
+    return make_agent()
+
+
+@functools.cache
+def jitted_update(agent):
+    return jax.jit(agent.update)
+
+
+def make_rollout(seed: int = 0, steps: int = T, envs: int = E) -> Transition:
+    """A fixed random season: env 0 truncates at t=1, env 1 terminates at t=2 with reward 1."""
+    rng = np.random.default_rng(seed)
+    images = lambda: rng.integers(0, 256, (steps, envs, *IMAGE), dtype=np.uint8)  # noqa: E731
+    terminated = np.zeros((steps, envs), bool)
+    truncated = np.zeros((steps, envs), bool)
+    truncated[1, 0] = terminated[2, 1 % envs] = True
+    reward = np.where(terminated, 1.0, 0.0).astype(np.float32)
+    action = rng.uniform(-1, 1, (steps, envs, 2)).astype(np.float32)
+    return Transition(images(), action, reward, images(), terminated, truncated)
+
+
+# ---- config and spaces -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        ({"gamma": 1.5}, r"PPOConfig.gamma=1.5 is not allowed; allowed: a float in \[0, 1\]"),
+        ({"gae_lambda": -0.1}, r"PPOConfig.gae_lambda=-0.1"),
+        ({"learning_rate": 0.0}, r"PPOConfig.learning_rate=0.0"),
+        ({"clip_epsilon": -0.2}, r"PPOConfig.clip_epsilon=-0.2"),
+        ({"entropy_coef": -1.0}, r"PPOConfig.entropy_coef=-1.0"),
+        ({"num_epochs": 0}, r"PPOConfig.num_epochs=0 .*an int >= 1"),
+        ({"num_minibatches": 3}, r"PPOConfig.season_steps=8 .*multiple of num_minibatches=3"),
+        ({"network": small_network(policy="tanh_gaussian")}, r"network.policy='tanh_gaussian'"),
+        ({"network": small_network(heads=("actor",))}, r"network.heads=\('actor',\)"),
+        ({"network": small_network(norm="batch")}, r"network.norm='batch'"),
+        ({"network": small_network(goal_conditioned=True)}, r"network.goal_conditioned=True"),
+    ],
+)
+def test_config_rejects_bad_values(overrides, match):
+    with pytest.raises(ValueError, match=match):
+        small_config(**overrides)
+
+
+def test_defaults_and_paper_table():
+    config = PPOConfig()
+    assert (config.gamma, config.learning_rate, config.gae_lambda) == (0.993, 2e-4, 0.7)
+    assert (config.season_steps, config.num_epochs, config.num_minibatches) == (1024, 20, 8)
+    assert (config.clip_epsilon, config.entropy_coef, config.adam_eps) == (0.2, 0.0, 1e-7)
+    assert config.network.heads == ("actor", "baseline")
+    paper = PPOConfig.paper_table(num_epochs=5)
+    assert (paper.gamma, paper.learning_rate, paper.num_epochs) == (0.995, 0.002, 5)
+
+
+@pytest.mark.parametrize(
+    ("obs_space", "action_space", "match"),
+    [
+        (gymnasium.spaces.Box(0, 1, IMAGE, np.float32), ACTIONS, "uint8 Box"),
+        (gymnasium.spaces.Box(0, 255, (2, *IMAGE), np.uint8), ACTIONS, "frame_stack=1"),
+        (OBS, gymnasium.spaces.Box(-1, 2, (2,), np.float32), "symmetric"),
+        (OBS, gymnasium.spaces.Discrete(3), "1-D Box"),
+    ],
+)
+def test_make_ppo_rejects_bad_spaces(obs_space, action_space, match):
+    with pytest.raises(ValueError, match=match):
+        make_ppo(small_config(), obs_space, action_space)
+
+
+def test_minibatches_must_divide_the_season():
+    with pytest.raises(ValueError, match=r"T \* E = 3 steps, not divisible by num_minibatches"):
+        agent = default_agent()
+        agent.update(
+            agent.init(jax.random.key(0)), make_rollout(steps=3, envs=1), jax.random.key(0)
+        )
+
+
+def test_minibatch_indices_are_a_permutation():
+    idx = minibatch_indices(jax.random.key(0), 12, 3)
+    assert idx.shape == (3, 4) and idx.dtype == jnp.int32
+    np.testing.assert_array_equal(np.sort(np.asarray(idx).ravel()), np.arange(12))
+
+
+# ---- season targets ------------------------------------------------------------------------
+
+
+def test_truncation_bootstraps_unless_time_limit_is_terminal():
+    agent = default_agent()
+    params = agent.init(jax.random.key(0)).params
+    rollout = make_rollout()
+    v_tm1 = agent.networks.value(params, rollout.obs)
+    v_t = agent.networks.value(params, rollout.next_obs)
+    adv, target = season_advantages(agent.networks, params, rollout, 0.9, 0.7, False)
+    adv_term, _ = season_advantages(agent.networks, params, rollout, 0.9, 0.7, True)
+    # env 0 truncates at t = 1: A = r + gamma V(s'_1) - V(s_1) (the trace is cut), and with
+    # time limits as terminal the bootstrap goes: A = r - V(s_1) = -V(s_1).
+    np.testing.assert_allclose(adv[1, 0], 0.9 * v_t[1, 0] - v_tm1[1, 0], rtol=1e-5)
+    np.testing.assert_allclose(adv_term[1, 0], -v_tm1[1, 0], rtol=1e-5)
+    # env 1 terminates at t = 2 with reward 1: A = 1 - V(s_2) either way.
+    np.testing.assert_allclose(adv[2, 1], 1.0 - v_tm1[2, 1], rtol=1e-5)
+    np.testing.assert_allclose(target, adv + v_tm1, rtol=1e-5, atol=1e-6)
+
+
+def test_season_batch_is_flat_normalised_and_per_dimension_on_request():
+    agent = default_agent()
+    params = agent.init(jax.random.key(0)).params
+    rollout = make_rollout()
+    adv = jnp.arange(T * E, dtype=jnp.float32).reshape(T, E)
+    batch = make_season_batch(agent.networks, params, rollout, adv, adv, per_dimension=True)
+    assert batch.obs.shape == (T * E, *IMAGE) and batch.log_pi_old.shape == (T * E, 2)
+    np.testing.assert_allclose([jnp.mean(batch.signal), jnp.std(batch.signal)], [0, 1], atol=1e-5)
+    np.testing.assert_array_equal(batch.target, np.arange(T * E))  # time-major flattening
+
+
+# ---- update contract -----------------------------------------------------------------------
+
+
+def test_init_is_finite():
+    state = default_agent().init(jax.random.key(0))
+    assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(state))
+    assert state.step.dtype == jnp.int32
+    assert set(state.params) == {"torso", "actor", "baseline"}
+
+
+def test_update_keeps_structure_shapes_dtypes_and_traces_once():
+    agent = default_agent()
+    update = jax.jit(chex.assert_max_traces(agent.update, n=1))
+    state = agent.init(jax.random.key(0))
+    new = state
+    for i in range(3):
+        new, metrics = update(new, make_rollout(i), jax.random.key(i))
+    chex.assert_trees_all_equal_shapes_and_dtypes(state, new)
+    assert int(new.step) == 3
+    assert set(metrics) == {
+        "actor/loss",
+        "baseline/loss",
+        "actor/approx_kl",
+        "actor/clip_fraction",
+        "actor/entropy",
+    }
+    assert all(m.shape == () and bool(jnp.isfinite(m)) for m in metrics.values())
+
+
+def test_same_key_same_state_different_key_different_state():
+    agent, update = default_agent(), jitted_update(default_agent())
+    state, rollout = agent.init(jax.random.key(0)), make_rollout()
+    a, _ = update(state, rollout, jax.random.key(1))
+    b, _ = update(state, rollout, jax.random.key(1))
+    c, _ = update(state, rollout, jax.random.key(2))
+    chex.assert_trees_all_equal(a, b)
+    pairs = zip(jax.tree.leaves(a), jax.tree.leaves(c), strict=True)
+    assert not all(bool(jnp.all(x == y)) for x, y in pairs)
+
+
+@pytest.mark.parametrize("per_dimension", [False, True])
+def test_losses_fall_on_a_fixed_season(per_dimension):
+    agent = make_agent(per_dimension_ratio=per_dimension, learning_rate=1e-3)
+    update = jax.jit(agent.update)
+    state, rollout = agent.init(jax.random.key(0)), make_rollout()
+    adv, target = season_advantages(agent.networks, state.params, rollout, 0.9, 0.7, False)
+    season = make_season_batch(agent.networks, state.params, rollout, adv, target, per_dimension)
+    actor_before, _ = ppo_actor_loss(state.params, agent.networks, season, agent.config)
+    value_losses = []
+    for i in range(3):
+        state, metrics = update(state, rollout, jax.random.key(i))
+        value_losses.append(float(metrics["baseline/loss"]))
+    # The surrogate starts at -mean(normalised A) = 0 and falls as the ratios move with A.
+    actor_after, _ = ppo_actor_loss(state.params, agent.networks, season, agent.config)
+    assert float(actor_after) < float(actor_before) - 1e-3
+    assert value_losses[-1] < value_losses[0]
+
+
+def test_act_shapes_bounds_and_deterministic_mode():
+    agent = default_agent()
+    state = agent.init(jax.random.key(0))
+    obs = make_rollout().obs[0]
+    action, extras = agent.act(state, obs, jax.random.key(1))
+    assert action.shape == (E, 2) and bool(jnp.all(jnp.abs(action) <= 1.0))
+    np.testing.assert_allclose(action, jnp.clip(extras["raw_action"], -1.0, 1.0))
+    mode, _ = agent.act(state, obs, jax.random.key(1), deterministic=True)
+    mean, _ = agent.networks.actor(state.params, obs)
+    np.testing.assert_allclose(mode, jnp.clip(mean, -1.0, 1.0))
+
+
+# ---- learning ------------------------------------------------------------------------------
+
+REACH_ENVS, REACH_STEPS, REACH_SEASONS = 32, 16, 100
+# Random actions succeed in about 8 % of episodes; measured 0.26 with this seed (see report).
+PPO_REACH_THRESHOLD = 0.2
+
+
+@pytest.mark.slow
+def test_ppo_learns_image_reach():
+    """Budget: 100 seasons of 32 envs x 16 steps (51 200 env steps), about 60 s of CPU."""
+    env = make_reach_env(REACH_ENVS, {"step_size": 0.3})
+    network = NetworkConfig(
+        heads=("actor", "baseline"),
+        conv_filters=(8, 8, 8),
+        torso_hidden=(32, 32),
+        actor_hidden=(32,),
+        value_hidden=(32,),
+        log_std_init=-0.5,
+    )
+    config = PPOConfig(
+        network=network,
+        season_steps=REACH_ENVS * REACH_STEPS,
+        num_epochs=4,
+        num_minibatches=4,
+        learning_rate=1e-3,
+        gamma=0.9,
+        gae_lambda=0.9,
+    )
+    agent = make_ppo(config, env.single_observation_space, env.single_action_space)
+    key, init_key = jax.random.split(jax.random.key(0))
+    state = agent.init(init_key)
+    collector, update = Collector(env, agent.act, seed=0), jax.jit(agent.update)
+    start = time.perf_counter()
+    for _ in range(REACH_SEASONS):
+        rollout, key = collector.collect(state, key, REACH_STEPS)
+        key, update_key = jax.random.split(key)
+        state, _ = update(state, rollout, update_key)
+    rate = success_rate(agent, state, episodes=50)
+    print(f"PPO ImageReach: success {rate:.2f} after {time.perf_counter() - start:.0f} s")
+    assert rate >= PPO_REACH_THRESHOLD
