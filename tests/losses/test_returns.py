@@ -134,3 +134,22 @@ def test_episode_discounts():
     discount, trace = episode_discounts(terminated, truncated, 0.5, time_limit_as_terminal=True)
     np.testing.assert_allclose(discount, [0.5, 0.0, 0.0, 0.5])
     np.testing.assert_allclose(trace, [0.5, 0.0, 0.0, 0.5])
+
+
+def test_termination_and_truncation_in_one_trajectory():
+    # Episode A: t=0,1, terminated at t=1. Episode B: t=2,3, truncated at t=3 (final obs
+    # value 4.0). t=4 runs on to the season's end. gamma 0.9, lambda 0.5.
+    r_t = jnp.array([1.0, 2.0, 0.0, 1.0, 3.0])
+    v_tm1 = jnp.array([0.5, 1.0, 2.0, 1.5, 1.0])
+    v_t = jnp.array([1.0, 9.0, 1.5, 4.0, 2.0])  # 9.0 sits behind a termination: unused
+    terminated = jnp.array([False, True, False, False, False])
+    truncated = jnp.array([False, False, False, True, False])
+    # delta = r + 0.9 (1 - term) v_t - v_tm1 = [1.4, 1.0, -0.65, 3.1, 3.8]
+    # A_4 = 3.8; A_3 = 3.1 (trace cut by truncation, bootstrap kept: 1 + 0.9*4 - 1.5);
+    # A_2 = -0.65 + 0.45*3.1 = 0.745; A_1 = 1.0 (terminal: 2 - 1); A_0 = 1.4 + 0.45*1.0 = 1.85
+    adv = gae(r_t, terminated, truncated, v_tm1, v_t, gamma=0.9, lambda_=0.5)
+    np.testing.assert_allclose(adv, [1.85, 1.0, 0.745, 3.1, 3.8], rtol=1e-6)
+    # The original's time limit = terminal drops the truncated bootstrap: A_3 = 1 - 1.5.
+    adv_orig = gae(r_t, terminated, truncated, v_tm1, v_t, 0.9, 0.5, time_limit_as_terminal=True)
+    np.testing.assert_allclose(adv_orig[3], -0.5, rtol=1e-6)
+    np.testing.assert_allclose(adv_orig[2], -0.65 + 0.45 * -0.5, rtol=1e-6)
