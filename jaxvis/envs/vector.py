@@ -19,6 +19,7 @@ Workers start with ``spawn`` (never fork after JAX is imported).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import multiprocessing as mp
 import traceback
@@ -308,10 +309,8 @@ class EnvPool(VectorEnv):
             return
         self._closed = True
         for conn in self._conns:
-            try:
+            with contextlib.suppress(BrokenPipeError, OSError):  # the worker may be gone
                 conn.send(("close", -1, None))
-            except (BrokenPipeError, OSError):
-                pass
         for proc in self._procs:
             proc.join(timeout=10)
             if proc.is_alive():
