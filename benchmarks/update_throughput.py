@@ -1,13 +1,13 @@
 """Update throughput per algorithm on the Kuka feature net: 1 seed, 5 seeds vmapped, 5 seeds on
 the sequential path, and 5 separate per-seed calls, side by side in one run.
 
-One "update" is what the host calls once per schedule tick: SAC's ``update_many`` over 20
-replay batches of 128 (the original's 20 gradient steps), and for PPO and IPG one season of
-1024 steps with ``--epochs`` epochs of 8 minibatches (20 in the SPEC; fewer keeps the run
-short and scales every row alike).
+One "update" is what the host calls once per schedule tick: SAC's ``update_many`` over
+``--sac-steps`` replay batches of 128 (the original does 20 gradient steps), and for PPO and
+IPG one season of 1024 steps with ``--epochs`` epochs of 8 minibatches (20 in the SPEC).
+Fewer steps and epochs keep the run short and scale every row of an algorithm alike.
 
-    python benchmarks/update_throughput.py              # about 10 min on 2 cores
-    python benchmarks/update_throughput.py --algos sac --reps 1
+    python benchmarks/update_throughput.py --reps 1     # about 8 min on 2 cores
+    python benchmarks/update_throughput.py --sac-steps 20 --epochs 20 --reps 3   # full size
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from jaxvis.types import Transition
 
 OBS = gymnasium.spaces.Box(0, 255, (48, 48, 3), np.uint8)
 ACTION = gymnasium.spaces.Box(-1.0, 1.0, (3,), np.float32)
-SEASON, BATCH, SAC_STEPS, SEEDS = 1024, 128, 20, 5
+SEASON, BATCH, SEEDS = 1024, 128, 5
 
 
 def transitions(rng: np.random.Generator, lead: tuple[int, ...]) -> Transition:
@@ -41,11 +41,13 @@ def transitions(rng: np.random.Generator, lead: tuple[int, ...]) -> Transition:
     )
 
 
-def build(algo: str, epochs: int, rng: np.random.Generator) -> tuple[Callable, Callable, object]:
+def build(
+    algo: str, epochs: int, sac_steps: int, rng: np.random.Generator
+) -> tuple[Callable, Callable, object]:
     """(init, update, one seed's batch) for ``algo`` with the default (paper) network."""
     if algo == "sac":
         agent = make_sac(SACConfig(), OBS, ACTION)
-        return agent.init, agent.update_many, transitions(rng, (SAC_STEPS, BATCH))
+        return agent.init, agent.update_many, transitions(rng, (sac_steps, BATCH))
     rollout = transitions(rng, (SEASON, 1))
     if algo == "ppo":
         agent = make_ppo(PPOConfig(num_epochs=epochs), OBS, ACTION)
@@ -66,9 +68,9 @@ def timed(call: Callable, reps: int) -> float:
     return statistics.median(times)
 
 
-def measure(algo: str, epochs: int, reps: int) -> dict[str, float]:
+def measure(algo: str, epochs: int, sac_steps: int, reps: int) -> dict[str, float]:
     rng = np.random.default_rng(0)
-    init, update, batch = build(algo, epochs, rng)
+    init, update, batch = build(algo, epochs, sac_steps, rng)
     keys = jax.random.split(jax.random.key(0), SEEDS)
     stacked_batch = jax.tree.map(lambda x: np.stack([x] * SEEDS), batch)
     states = jax.vmap(init)(keys)
@@ -86,7 +88,8 @@ def measure(algo: str, epochs: int, reps: int) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--algos", nargs="+", default=["sac", "ppo", "ipg"])
-    parser.add_argument("--epochs", type=int, default=2, help="PPO/IPG epochs per season")
+    parser.add_argument("--epochs", type=int, default=1, help="PPO/IPG epochs per season")
+    parser.add_argument("--sac-steps", type=int, default=5, help="SAC gradient steps per call")
     parser.add_argument("--reps", type=int, default=2)
     args = parser.parse_args()
     default = resolve_seed_path("auto")
@@ -96,7 +99,7 @@ def main() -> None:
           "vmap / separate | sequential / separate | default / separate |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|")
     for algo in args.algos:
-        t = measure(algo, args.epochs, args.reps)
+        t = measure(algo, args.epochs, args.sac_steps, args.reps)
         separate = t["5 separate calls"]
         chosen = t[f"5 seeds {default}"]
         print(f"| {algo} | {t['1 seed']:.2f} | {separate:.2f} | {t['5 seeds sequential']:.2f} | "
