@@ -27,7 +27,9 @@ import gymnasium
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 
+from jaxvis.agents.base import gradient_step, prefixed
 from jaxvis.losses import gae, mse_loss, normalize_advantages
 from jaxvis.networks import (
     NetworkConfig,
@@ -230,6 +232,27 @@ def baseline_loss(
 ) -> tuple[jax.Array, Metrics]:
     """``mean((G^lambda - V(s))^2)`` on a minibatch, element-wise ``[B]`` against ``[B]``."""
     return mse_loss(networks.value(params, batch.obs), batch.target), {}
+
+
+def actor_then_baseline_step(
+    state: Any,
+    actor_loss: Callable[[Params], tuple[jax.Array, Metrics]],
+    actor_optimizer: optax.GradientTransformation,
+    baseline_optimizer: optax.GradientTransformation,
+    networks: Networks,
+    batch: SeasonBatch,
+) -> tuple[Any, Metrics]:
+    """One actor step on ``actor_loss(params)``, then one baseline step on ``batch`` (the
+    original's order). ``state`` has ``params``, ``actor_opt_state``, ``baseline_opt_state``.
+    """
+    params, actor_opt, _, actor_aux = gradient_step(
+        actor_loss, actor_optimizer, state.params, state.actor_opt_state
+    )
+    params, baseline_opt, value_loss, _ = gradient_step(
+        baseline_loss, baseline_optimizer, params, state.baseline_opt_state, networks, batch
+    )
+    state = state.replace(params=params, actor_opt_state=actor_opt, baseline_opt_state=baseline_opt)
+    return state, {**prefixed(actor_aux, "actor"), "baseline/loss": value_loss}
 
 
 def season_advantages(

@@ -34,11 +34,11 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxvis.agents.base import gradient_step, make_loss_optimizer, polyak_update, prefixed
+from jaxvis.agents.base import gradient_step, make_loss_optimizer, polyak_update
 from jaxvis.agents.ipg.config import IPGConfig
 from jaxvis.agents.onpolicy import (
     SeasonBatch,
-    baseline_loss,
+    actor_then_baseline_step,
     check_rollout,
     check_spaces,
     clipped_gaussian_act,
@@ -241,28 +241,16 @@ class IPGAgent:
         self, replay_obs: jax.Array, state: IPGState, batch: SeasonBatch
     ) -> tuple[IPGState, Metrics]:
         """One actor step, then one baseline step (the original's order)."""
-        params, actor_opt, _, actor_aux = gradient_step(
+        actor_loss = partial(
             ipg_policy_loss,
-            self.actor_optimizer,
-            state.params,
-            state.actor_opt_state,
-            self.networks,
-            batch,
-            replay_obs,
-            self.config,
+            networks=self.networks,
+            batch=batch,
+            replay_obs=replay_obs,
+            config=self.config,
         )
-        params, baseline_opt, value_loss, _ = gradient_step(
-            baseline_loss,
-            self.baseline_optimizer,
-            params,
-            state.baseline_opt_state,
-            self.networks,
-            batch,
+        return actor_then_baseline_step(
+            state, actor_loss, self.actor_optimizer, self.baseline_optimizer, self.networks, batch
         )
-        state = state.replace(
-            params=params, actor_opt_state=actor_opt, baseline_opt_state=baseline_opt
-        )
-        return state, {**prefixed(actor_aux, "actor"), "baseline/loss": value_loss}
 
     def _critic_step(self, state: IPGState, replay: Transition) -> tuple[IPGState, jax.Array]:
         """One TD(0) step on the replay batch, then the polyak step of the target."""

@@ -21,10 +21,10 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxvis.agents.base import gradient_step, make_loss_optimizer, prefixed
+from jaxvis.agents.base import make_loss_optimizer
 from jaxvis.agents.onpolicy import (
     SeasonBatch,
-    baseline_loss,
+    actor_then_baseline_step,
     check_rollout,
     check_spaces,
     clipped_gaussian_act,
@@ -137,27 +137,12 @@ class PPOAgent:
 
     def _minibatch_step(self, state: PPOState, batch: SeasonBatch) -> tuple[PPOState, Metrics]:
         """One actor step, then one baseline step (the original's order)."""
-        params, actor_opt, _, actor_aux = gradient_step(
-            ppo_actor_loss,
-            self.actor_optimizer,
-            state.params,
-            state.actor_opt_state,
-            self.networks,
-            batch,
-            self.config,
+        actor_loss = partial(
+            ppo_actor_loss, networks=self.networks, batch=batch, config=self.config
         )
-        params, baseline_opt, value_loss, _ = gradient_step(
-            baseline_loss,
-            self.baseline_optimizer,
-            params,
-            state.baseline_opt_state,
-            self.networks,
-            batch,
+        return actor_then_baseline_step(
+            state, actor_loss, self.actor_optimizer, self.baseline_optimizer, self.networks, batch
         )
-        state = state.replace(
-            params=params, actor_opt_state=actor_opt, baseline_opt_state=baseline_opt
-        )
-        return state, {**prefixed(actor_aux, "actor"), "baseline/loss": value_loss}
 
 
 def make_ppo(
