@@ -88,7 +88,7 @@ def _ready_first_rate(pool: EnvPool, rng, shape, seconds: float) -> float:
         steps += len(env_ids)
         pool.send(rng.uniform(-1, 1, (len(env_ids), *shape)), env_ids)
     rate = steps / (time.perf_counter() - start)
-    pool.recv(int(pool._in_flight.sum()))
+    pool.recv(pool.pending)
     return rate
 
 

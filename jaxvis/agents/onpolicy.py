@@ -29,13 +29,14 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxvis.agents.base import gradient_step, prefixed
+from jaxvis.agents.base import gradient_step, make_loss_optimizer, prefixed
 from jaxvis.losses import gae, mse_loss, normalize_advantages
 from jaxvis.networks import (
     NetworkConfig,
     Networks,
     gaussian_entropy,
     gaussian_log_prob_per_dim,
+    make_networks,
     sample_clipped_gaussian,
 )
 from jaxvis.types import Metrics, Params, PRNGKey, Transition
@@ -171,6 +172,27 @@ def params_structure(networks: Networks, obs_shape: tuple[int, ...], action_dim:
     """The params tree as ``ShapeDtypeStruct`` s (no compute), to build the optimisers."""
     init = partial(init_params, networks, obs_shape=obs_shape, action_dim=action_dim)
     return jax.eval_shape(init, jax.random.key(0))
+
+
+def onpolicy_parts(
+    owner: str,
+    config: Any,
+    obs_space: gymnasium.spaces.Box,
+    action_space: gymnasium.spaces.Box,
+    heads: tuple[str, ...],
+) -> dict[str, Any]:
+    """The fields ``make_ppo``/``make_ipg`` give their agent: config, networks, spaces, and
+    one ``<head>_optimizer`` per head, training ``('torso', head)`` (``agents.base``)."""
+    obs_shape, action_dim = check_spaces(owner, config.network, obs_space, action_space)
+    networks = make_networks(config.network, action_dim)
+    example = params_structure(networks, obs_shape, action_dim)
+    lr, eps = config.learning_rate, config.adam_eps
+    optimizers = {
+        f"{head}_optimizer": make_loss_optimizer(example, ("torso", head), lr, eps)
+        for head in heads
+    }
+    return {"config": config, "networks": networks, "obs_shape": obs_shape,
+            "action_dim": action_dim, **optimizers}  # fmt: skip
 
 
 def clipped_mean(networks: Networks, params: Params, f_s: jax.Array) -> jax.Array:

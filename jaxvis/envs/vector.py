@@ -264,16 +264,24 @@ class EnvPool(VectorEnv):
             (obs, reward, terminated, truncated, info, env_ids) with a leading axis over the
             returned sub-envs, ``env_ids`` (K,) int64 naming them.
         """
-        pending = int(self._in_flight.sum())
-        if not 1 <= min_results <= pending:
-            raise ValueError(f"min_results must be in [1, {pending}] (commands in flight)")
+        if not 1 <= min_results <= self.pending:
+            raise ValueError(f"min_results must be in [1, {self.pending}] (commands in flight)")
+        return self._batch(self._collect(min_results))
+
+    @property
+    def pending(self) -> int:
+        """Sub-envs with a command in flight (whose results ``recv`` has yet to return)."""
+        return int(self._in_flight.sum())
+
+    def _collect(self, min_results: int) -> dict[int, tuple]:
+        """Results by sub-env id: at least ``min_results``, plus whatever else is ready."""
         results: dict[int, tuple] = {}
         while len(results) < min_results:
             for conn in wait(self._conns):
                 while conn.poll():
                     i, payload = self._recv_one(conn)
                     results[i] = payload
-        return self._batch(results)
+        return results
 
     def _batch(self, results: dict[int, tuple]) -> tuple:
         env_ids = np.fromiter(results, np.int64, len(results))
@@ -297,12 +305,7 @@ class EnvPool(VectorEnv):
         return obs, reward, terminated, truncated, info
 
     def _gather_all(self) -> tuple:
-        results: dict[int, tuple] = {}
-        while len(results) < self.num_envs:
-            for conn in wait(self._conns):
-                i, payload = self._recv_one(conn)
-                results[i] = payload
-        return self._batch(dict(sorted(results.items())))
+        return self._batch(dict(sorted(self._collect(self.num_envs).items())))
 
     def close_extras(self, **kwargs) -> None:
         if self._closed:

@@ -84,8 +84,8 @@ def test_ready_first_stepping_keeps_each_env_trajectory():
             pool.send(np.stack([actions[i, steps[i]] for i in live]) if live else [], live)
             for i in live:
                 steps[i] += 1
-        while pool._in_flight.any():
-            pool.recv(int(pool._in_flight.sum()))
+        while pool.pending:
+            pool.recv(pool.pending)
     finally:
         pool.close()
     for i in range(6):

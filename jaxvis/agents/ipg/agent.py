@@ -34,19 +34,18 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxvis.agents.base import gradient_step, make_loss_optimizer, polyak_update
+from jaxvis.agents.base import gradient_step, polyak_update
 from jaxvis.agents.ipg.config import IPGConfig
 from jaxvis.agents.onpolicy import (
     SeasonBatch,
     actor_then_baseline_step,
     check_rollout,
-    check_spaces,
     clipped_gaussian_act,
     clipped_mean,
     flatten_season,
     init_params,
     make_season_batch,
-    params_structure,
+    onpolicy_parts,
     policy_log_prob,
     policy_stats,
     scan_minibatches,
@@ -54,7 +53,7 @@ from jaxvis.agents.onpolicy import (
 )
 from jaxvis.losses.policy import ipg_actor_loss, taylor_advantage
 from jaxvis.losses.value import mse_loss, td_target
-from jaxvis.networks import Networks, make_networks
+from jaxvis.networks import Networks
 from jaxvis.types import Metrics, Params, PRNGKey, Transition
 
 # The subtrees the target network copies (norm='batch', with its 'batch_stats', is refused).
@@ -273,16 +272,8 @@ def make_ipg(
     config: IPGConfig, obs_space: gymnasium.spaces.Box, action_space: gymnasium.spaces.Box
 ) -> IPGAgent:
     """Builds IPG for gymnasium Box spaces (validated by ``onpolicy.check_spaces``)."""
-    obs_shape, action_dim = check_spaces("make_ipg", config.network, obs_space, action_space)
-    networks = make_networks(config.network, action_dim)
-    example = params_structure(networks, obs_shape, action_dim)
-    lr, eps = config.learning_rate, config.adam_eps
     return IPGAgent(
-        config=config,
-        networks=networks,
-        actor_optimizer=make_loss_optimizer(example, ("torso", "actor"), lr, eps),
-        baseline_optimizer=make_loss_optimizer(example, ("torso", "baseline"), lr, eps),
-        critic_optimizer=make_loss_optimizer(example, ("torso", "critic"), lr, eps),
-        obs_shape=obs_shape,
-        action_dim=action_dim,
+        **onpolicy_parts(
+            "make_ipg", config, obs_space, action_space, ("actor", "baseline", "critic")
+        )
     )

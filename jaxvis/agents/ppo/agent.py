@@ -21,16 +21,14 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxvis.agents.base import make_loss_optimizer
 from jaxvis.agents.onpolicy import (
     SeasonBatch,
     actor_then_baseline_step,
     check_rollout,
-    check_spaces,
     clipped_gaussian_act,
     init_params,
     make_season_batch,
-    params_structure,
+    onpolicy_parts,
     policy_log_prob,
     policy_stats,
     scan_minibatches,
@@ -38,7 +36,7 @@ from jaxvis.agents.onpolicy import (
 )
 from jaxvis.agents.ppo.config import PPOConfig
 from jaxvis.losses.policy import clipped_surrogate_loss
-from jaxvis.networks import Networks, make_networks
+from jaxvis.networks import Networks
 from jaxvis.types import Metrics, Params, PRNGKey, Transition
 
 
@@ -149,15 +147,6 @@ def make_ppo(
     config: PPOConfig, obs_space: gymnasium.spaces.Box, action_space: gymnasium.spaces.Box
 ) -> PPOAgent:
     """Builds PPO for gymnasium Box spaces (validated by ``onpolicy.check_spaces``)."""
-    obs_shape, action_dim = check_spaces("make_ppo", config.network, obs_space, action_space)
-    networks = make_networks(config.network, action_dim)
-    example = params_structure(networks, obs_shape, action_dim)
-    lr, eps = config.learning_rate, config.adam_eps
     return PPOAgent(
-        config=config,
-        networks=networks,
-        actor_optimizer=make_loss_optimizer(example, ("torso", "actor"), lr, eps),
-        baseline_optimizer=make_loss_optimizer(example, ("torso", "baseline"), lr, eps),
-        obs_shape=obs_shape,
-        action_dim=action_dim,
+        **onpolicy_parts("make_ppo", config, obs_space, action_space, ("actor", "baseline"))
     )
