@@ -12,11 +12,15 @@ the tree gets zero updates (``optax.set_to_zero``), so one tree structure serves
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from functools import partial
 from typing import Any, Protocol, TypeVar
 
+import gymnasium
 import jax
+import numpy as np
 import optax
 
+from jaxvis.networks import NetworkConfig
 from jaxvis.types import Metrics, Params, PRNGKey
 
 StateT = TypeVar("StateT")
@@ -37,6 +41,39 @@ class Agent(Protocol[StateT, BatchT]):
     ) -> tuple[jax.Array, dict[str, jax.Array]]: ...
 
     def update(self, state: StateT, batch: BatchT, key: PRNGKey) -> tuple[StateT, Metrics]: ...
+
+
+class EpochAgent(Agent[StateT, BatchT], Protocol):
+    """An agent whose ``update`` is ``prepare``, then ``epoch`` over the leading axis of the
+    prepared inputs, then ``finish`` (:func:`scan_epochs`). The stages let the host drive the
+    epochs one jitted call at a time where a scan is slow (``jaxvis.training.updates``).
+    """
+
+    def prepare(self, state: StateT, batch: BatchT, key: PRNGKey) -> tuple[Any, Any]:
+        """``(context, xs)``: data fixed for the whole update, and per-epoch inputs whose
+        leaves have a leading epoch axis ``[N, ...]``."""
+        ...
+
+    def epoch(
+        self, state: StateT, context: Any, x: Any, unroll: bool = False
+    ) -> tuple[StateT, Metrics]:
+        """One epoch on ``x`` (one slice of ``xs``); ``unroll`` unrolls its inner loop."""
+        ...
+
+    def finish(self, state: StateT, metrics: Metrics) -> tuple[StateT, Metrics]:
+        """The update's final state and metrics from the per-epoch metrics ``[N]``."""
+        ...
+
+
+def _scan_body(agent: EpochAgent, context: Any, state: Any, x: Any) -> tuple[Any, Metrics]:
+    return agent.epoch(state, context, x)
+
+
+def scan_epochs(agent: EpochAgent, state: Any, batch: Any, key: PRNGKey) -> tuple[Any, Metrics]:
+    """``update`` as one pure function: ``prepare``, a ``lax.scan`` of ``epoch``, ``finish``."""
+    context, xs = agent.prepare(state, batch, key)
+    state, metrics = jax.lax.scan(partial(_scan_body, agent, context), state, xs)
+    return agent.finish(state, metrics)
 
 
 def trained_labels(params: Params, trained: Sequence[str]) -> Params:
@@ -93,3 +130,49 @@ def polyak_update(target: Params, online: Params, keep: float) -> Params:
 def prefixed(metrics: dict[str, jax.Array], prefix: str) -> Metrics:
     """``{'loss': x}`` -> ``{'prefix/loss': x}``."""
     return {f"{prefix}/{name}": value for name, value in metrics.items()}
+
+
+def check_field(owner: str, name: str, value: Any, ok: bool, allowed: str) -> None:
+    """Raises ValueError ``'<owner>.<name>=<value> is not allowed; allowed: <allowed>'``."""
+    if not ok:
+        raise ValueError(f"{owner}.{name}={value!r} is not allowed; allowed: {allowed}")
+
+
+def check_obs_shape(owner: str, network: NetworkConfig, shape: tuple[int, ...]) -> None:
+    """``(H, W, C)``, or ``(F, H, W, C)`` with ``F == frame_stack``; goal-conditioned
+    networks take ``(2, ...)`` (state, goal) pairs of those (``jaxvis.networks.goal``)."""
+    single = "(H, W, C)" if network.frame_stack == 1 else f"({network.frame_stack}, H, W, C)"
+    expected = f"(2, *{single})" if network.goal_conditioned else single
+    plain = shape[1:] if network.goal_conditioned else shape
+    ok = len(plain) == (3 if network.frame_stack == 1 else 4)
+    ok = ok and (network.frame_stack == 1 or plain[0] == network.frame_stack)
+    ok = ok and (not network.goal_conditioned or shape[:1] == (2,))
+    if not ok:
+        raise ValueError(
+            f"{owner}: obs_space.shape={shape} does not match network.frame_stack="
+            f"{network.frame_stack}, goal_conditioned={network.goal_conditioned}; "
+            f"allowed: {expected}"
+        )
+
+
+def check_spaces(
+    owner: str, network: NetworkConfig, obs_space: Any, action_space: Any
+) -> tuple[tuple[int, ...], int]:
+    """Validates the env spaces against ``network``; returns ``(obs_shape, action_dim)``.
+
+    Observations: uint8 Box as :func:`check_obs_shape` allows.
+    Actions: a 1-D float Box with symmetric bounds equal to ``network.action_bound``.
+    """
+    if not isinstance(obs_space, gymnasium.spaces.Box) or obs_space.dtype != np.uint8:
+        raise ValueError(f"{owner}: obs_space must be a uint8 Box, got {obs_space!r}")
+    shape = tuple(obs_space.shape)
+    check_obs_shape(owner, network, shape)
+    if not isinstance(action_space, gymnasium.spaces.Box) or len(action_space.shape) != 1:
+        raise ValueError(f"{owner}: action_space must be a 1-D Box, got {action_space!r}")
+    bound = network.action_bound
+    if not (np.all(action_space.high == bound) and np.all(action_space.low == -bound)):
+        raise ValueError(
+            f"{owner}: action_space bounds [{action_space.low}, {action_space.high}] must be "
+            f"symmetric and equal to network.action_bound={bound}"
+        )
+    return shape, int(action_space.shape[0])

@@ -26,19 +26,24 @@ import chex
 import gymnasium
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optax
 
-from jaxvis.agents.base import gradient_step, make_loss_optimizer, prefixed
+from jaxvis.agents.base import (
+    check_field,
+    check_spaces,
+    gradient_step,
+    make_loss_optimizer,
+    prefixed,
+)
 from jaxvis.losses import gae, mse_loss, normalize_advantages
 from jaxvis.networks import (
     NetworkConfig,
     Networks,
     gaussian_entropy,
     gaussian_log_prob_per_dim,
-    make_networks,
     sample_clipped_gaussian,
 )
+from jaxvis.networks.goal import make_agent_networks
 from jaxvis.types import Metrics, Params, PRNGKey, Transition
 
 StepFn = Callable[[Any, Any], tuple[Any, Metrics]]
@@ -61,12 +66,6 @@ class SeasonBatch(NamedTuple):
     log_pi_old: jax.Array
     signal: jax.Array
     target: jax.Array
-
-
-def check_field(owner: str, name: str, value: Any, ok: bool, allowed: str) -> None:
-    """Raises ValueError ``'<owner>.<name>=<value> is not allowed; allowed: <allowed>'``."""
-    if not ok:
-        raise ValueError(f"{owner}.{name}={value!r} is not allowed; allowed: {allowed}")
 
 
 def _is_int(value: Any) -> bool:
@@ -96,7 +95,7 @@ def check_onpolicy_fields(config: Any) -> None:
 
 
 def check_onpolicy_network(owner: str, network: NetworkConfig, heads: tuple[str, ...]) -> None:
-    """The network must have ``heads``, the clipped Gaussian policy, no batch norm, no goals."""
+    """The network must have ``heads``, the clipped Gaussian policy and no batch norm."""
     check_field(
         owner,
         "network.policy",
@@ -113,41 +112,6 @@ def check_onpolicy_network(owner: str, network: NetworkConfig, heads: tuple[str,
         network.norm != "batch",
         "'auto', 'affine' or 'none' (the running batch statistics are not updated here)",
     )
-    check_field(
-        owner,
-        "network.goal_conditioned",
-        network.goal_conditioned,
-        not network.goal_conditioned,
-        "False (the on-policy update takes plain Transitions without goals)",
-    )
-
-
-def check_spaces(
-    owner: str, network: NetworkConfig, obs_space: Any, action_space: Any
-) -> tuple[tuple[int, ...], int]:
-    """Validates the env spaces against ``network``; returns ``(obs_shape, action_dim)``.
-
-    Observations: uint8 Box ``(H, W, C)``, or ``(F, H, W, C)`` with ``F == frame_stack``.
-    Actions: a 1-D float Box with symmetric bounds equal to ``network.action_bound``.
-    """
-    if not isinstance(obs_space, gymnasium.spaces.Box) or obs_space.dtype != np.uint8:
-        raise ValueError(f"{owner}: obs_space must be a uint8 Box, got {obs_space!r}")
-    rank = 3 if network.frame_stack == 1 else 4
-    shape = tuple(obs_space.shape)
-    if len(shape) != rank or (rank == 4 and shape[0] != network.frame_stack):
-        raise ValueError(
-            f"{owner}: obs_space.shape={shape} does not match network.frame_stack="
-            f"{network.frame_stack}; allowed: (H, W, C) for 1, (F, H, W, C) with F = frame_stack"
-        )
-    if not isinstance(action_space, gymnasium.spaces.Box) or len(action_space.shape) != 1:
-        raise ValueError(f"{owner}: action_space must be a 1-D Box, got {action_space!r}")
-    bound = network.action_bound
-    if not (np.all(action_space.high == bound) and np.all(action_space.low == -bound)):
-        raise ValueError(
-            f"{owner}: action_space bounds [{action_space.low}, {action_space.high}] must be "
-            f"symmetric and equal to network.action_bound={bound}"
-        )
-    return shape, int(action_space.shape[0])
 
 
 def check_rollout(rollout: Transition, obs_shape: tuple[int, ...], action_dim: int) -> None:
@@ -184,7 +148,7 @@ def onpolicy_parts(
     """The fields ``make_ppo``/``make_ipg`` give their agent: config, networks, spaces, and
     one ``<head>_optimizer`` per head, training ``('torso', head)`` (``agents.base``)."""
     obs_shape, action_dim = check_spaces(owner, config.network, obs_space, action_space)
-    networks = make_networks(config.network, action_dim)
+    networks = make_agent_networks(config.network, action_dim)
     example = params_structure(networks, obs_shape, action_dim)
     lr, eps = config.learning_rate, config.adam_eps
     optimizers = {
@@ -348,12 +312,29 @@ def _take_step(step_fn: StepFn, batch: SeasonBatch, carry: Any, idx: jax.Array):
 
 
 def scan_minibatches(
-    step_fn: StepFn, carry: Any, batch: SeasonBatch, key: PRNGKey, num_minibatches: int
+    step_fn: StepFn,
+    carry: Any,
+    batch: SeasonBatch,
+    key: PRNGKey,
+    num_minibatches: int,
+    unroll: bool = False,
 ) -> tuple[Any, Metrics]:
     """One epoch: ``step_fn(carry, minibatch)`` on each minibatch of a fresh permutation.
+
+    ``unroll=True`` unrolls the minibatch loop: XLA:CPU runs CNN update steps inside a while
+    loop about 20x slower than unrolled (``benchmarks/scan_vs_loop.py``), so the host-driven
+    update (``jaxvis.training.updates``) compiles its epochs unrolled.
 
     Returns the final carry and the metrics averaged over the minibatches.
     """
     idx = minibatch_indices(key, batch.signal.shape[0], num_minibatches)
-    carry, metrics = jax.lax.scan(partial(_take_step, step_fn, batch), carry, idx)
+    carry, metrics = jax.lax.scan(
+        partial(_take_step, step_fn, batch), carry, idx, unroll=num_minibatches if unroll else 1
+    )
     return carry, jax.tree.map(jnp.mean, metrics)
+
+
+def finish_season(state: Any, metrics: Metrics) -> tuple[Any, Metrics]:
+    """End of a season's update: count it (``state.step + 1``) and average the per-epoch
+    metrics ``[num_epochs]``."""
+    return state.replace(step=state.step + 1), jax.tree.map(jnp.mean, metrics)

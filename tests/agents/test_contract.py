@@ -1,5 +1,5 @@
 """The contract every agent keeps, for every feature net: [sac, ppo, ipg] x [plain, attention,
-stack + LSTM] (optax ``test_scalers`` style).
+stack + LSTM, goal-conditioned] (optax ``test_scalers`` style).
 
 Small widths and 16x16 images keep the 9 combinations cheap; the maths is the same as at full
 size.
@@ -20,6 +20,7 @@ from jaxvis.agents.ppo import PPOConfig, make_ppo
 from jaxvis.agents.sac import SACConfig, make_sac
 from jaxvis.networks import NetworkConfig
 from jaxvis.training.seeds import over_seeds
+from jaxvis.training.updates import make_update
 from jaxvis.types import Transition
 
 SMALL = {
@@ -35,6 +36,8 @@ FEATURE_NETS = {
     "plain": {},
     "attention": {"attention": "luong", "arch": 1},
     "stack+lstm": {"frame_stack": 3, "use_lstm": True, "lstm_units": 4},
+    # HER's goal-conditioned agents take (state, goal) pairs (jaxvis.networks.goal).
+    "goal": {"goal_conditioned": True},
 }
 T, E, B, EPOCHS = 8, 4, 16, 2  # season of 32 steps in 2 minibatches of 16
 ACTION_SPACE = gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
@@ -42,6 +45,8 @@ ACTION_SPACE = gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
 
 def obs_space(net: str) -> gymnasium.spaces.Box:
     shape = (3, 16, 16, 3) if FEATURE_NETS[net].get("frame_stack") else (16, 16, 3)
+    if FEATURE_NETS[net].get("goal_conditioned"):
+        shape = (2, *shape)
     return gymnasium.spaces.Box(0, 255, shape, np.uint8)
 
 
@@ -168,3 +173,21 @@ def test_value_loss_falls_on_a_fixed_batch(case):
         state, metrics = update(state, batch, jax.random.key(i))
         losses.append(float(metrics[LOSS_NAME[algo]]))
     assert np.mean(losses[-3:]) < losses[0], losses
+
+
+@pytest.mark.parametrize("path", ["vmap", "sequential"])
+def test_host_driven_epochs_equal_the_scanned_update(case, path):
+    """``make_update(loop='host')`` (jitted prepare, unrolled epochs looped in Python, finish)
+    gives the scanned ``update``'s states and metrics, for 2 seeds on either seed path."""
+    algo, net, agent, _, _ = case
+    keys = jax.random.split(jax.random.key(4), 2)
+    batches = [make_batch(algo, net, seed=10 * i + 1) for i in range(2)]
+    if algo == "sac":  # SAC's staged update is update_many over [N, B] batches
+        extra = make_batch(algo, net, seed=9)
+        batches = [jax.tree.map(lambda *xs: jnp.stack(xs), b, extra) for b in batches]
+    stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *batches)
+    states = over_seeds(agent.init, path)(keys)
+    scanned, scanned_metrics = make_update(agent, path, loop="scan")(states, stacked, keys)
+    hosted, hosted_metrics = make_update(agent, path, loop="host")(states, stacked, keys)
+    chex.assert_trees_all_close(hosted, scanned, rtol=2e-4, atol=2e-5)
+    chex.assert_trees_all_close(hosted_metrics, scanned_metrics, rtol=2e-3, atol=1e-5)

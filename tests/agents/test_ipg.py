@@ -95,7 +95,6 @@ def leaves_differ(a, b) -> bool:
         ({"network": small_network(num_q=2)}, r"IPGConfig.network.num_q=2 .*allowed: 1"),
         ({"network": small_network(heads=("actor", "baseline"))}, r"network.heads"),
         ({"network": small_network(policy="tanh_gaussian")}, r"network.policy"),
-        ({"network": small_network(goal_conditioned=True)}, r"network.goal_conditioned"),
     ],
 )
 def test_config_rejects_bad_values(overrides, match):

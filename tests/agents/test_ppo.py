@@ -77,7 +77,6 @@ def make_rollout(seed: int = 0, steps: int = T, envs: int = E) -> Transition:
         ({"network": small_network(policy="tanh_gaussian")}, r"network.policy='tanh_gaussian'"),
         ({"network": small_network(heads=("actor",))}, r"network.heads=\('actor',\)"),
         ({"network": small_network(norm="batch")}, r"network.norm='batch'"),
-        ({"network": small_network(goal_conditioned=True)}, r"network.goal_conditioned=True"),
     ],
 )
 def test_config_rejects_bad_values(overrides, match):

@@ -2,6 +2,7 @@
 
 import dataclasses
 import functools
+import time
 
 import chex
 import gymnasium
@@ -9,10 +10,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from probe import Collector, make_reach_env, success_rate
+from probe import REACH, Collector, make_reach_env, success_rate
 
 from jaxvis.agents.sac import SACConfig, make_sac, updates_due
 from jaxvis.agents.sac.agent import soft_targets
+from jaxvis.envs.vector import make_vector_env
 from jaxvis.networks import NetworkConfig
 from jaxvis.networks.distributions import sample_tanh_gaussian
 from jaxvis.replay import buffer as replay
@@ -111,7 +113,7 @@ def test_defaults_and_paper_table():
     ("obs_space", "action_space", "match"),
     [
         (gymnasium.spaces.Box(0, 1, IMAGE, np.float32), ACTIONS, r"uint8 Box"),
-        (gymnasium.spaces.Box(0, 255, (2, *IMAGE), np.uint8), ACTIONS, r"\(H, W, C\)"),
+        (gymnasium.spaces.Box(0, 255, (2, *IMAGE), np.uint8), ACTIONS, r"allowed: \(H, W, C\)"),
         (gymnasium.spaces.Box(0, 255, IMAGE, np.uint8), gymnasium.spaces.Discrete(3), r"1-D"),
         (
             gymnasium.spaces.Box(0, 255, IMAGE, np.uint8),
@@ -425,16 +427,95 @@ def test_image_reach_smoke_with_replay_and_schedule():
     assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(state.params))
 
 
+class ProgressReward(gymnasium.Wrapper):
+    """Adds ``scale * (d_t - d_{t+1})``, the step's progress in dot-target distance, to
+    ImageReach's sparse reward: a dense signal whose greedy best move is ``optimal_action``."""
+
+    def __init__(self, env: gymnasium.Env, scale: float) -> None:
+        super().__init__(env)
+        self.scale, self._distance = scale, 0.0
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._distance = info["distance"]
+        return obs, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        progress, self._distance = self._distance - info["distance"], info["distance"]
+        return obs, reward + self.scale * progress, terminated, truncated, info
+
+
+def run_reach_per_step(config: SACConfig, env, total_steps: int, seed: int = 0):
+    """Collect one vector step, add it, then run the updates the schedule owes one jitted
+    ``update`` call at a time (on XLA:CPU a scan of CNN updates is ~20x slower than this)."""
+    agent = make_sac(config, env.single_observation_space, env.single_action_space)
+    buffer = replay.make_buffer(
+        capacity=config.replay_capacity,
+        num_envs=env.num_envs,
+        sample_batch_size=config.batch_size,
+        min_size=config.batch_size,
+    )
+
+    @jax.jit
+    def train(state, buffer_state, key):
+        sample_key, update_key = jax.random.split(key)
+        return agent.update(state, buffer.sample(buffer_state, sample_key), update_key)
+
+    collector, add = Collector(env, agent.act, seed=seed), jax.jit(buffer.add)
+    key, init_key = jax.random.split(jax.random.key(seed))
+    state, buffer_state, env_steps, done = agent.init(init_key), None, 0, 0
+    while env_steps < total_steps:
+        rollout, key = collector.collect(state, key, 1)
+        step = jax.tree.map(lambda x: x[0], rollout)
+        if buffer_state is None:
+            buffer_state = buffer.init(jax.tree.map(lambda x: x[0], step))
+        buffer_state = add(buffer_state, step)
+        env_steps += env.num_envs
+        for _ in range(updates_due(config, env_steps, len(collector.finished), done)):
+            key, train_key = jax.random.split(key)
+            state, _ = train(state, buffer_state, train_key)
+            done += 1
+    return agent, state, done
+
+
+REACH_ENVS, REACH_STEP_SIZE = 8, 0.3  # PPO/IPG's learning tests train at step_size 0.3 too
+SHAPED_STEPS, SPARSE_STEPS = 6000, 16000
+# Deterministic success on the default ImageReach (step 0.15, sparse); random ~0.08.
+SHAPED_THRESHOLD, SPARSE_THRESHOLD = 0.6, 0.2
+
+
+@pytest.mark.slow
+def test_learns_image_reach_with_a_progress_reward():
+    """Budget: 6000 env steps (8 envs), 2872 updates of batch 64, about 30 s of one core.
+
+    With a dense progress reward the critic learns how Q depends on the action, and the actor
+    follows it: this covers the whole SAC update on images (targets, actor, alpha, polyak)."""
+    progress = functools.partial(ProgressReward, scale=2.0)
+    kwargs = {"step_size": REACH_STEP_SIZE}
+    env = make_vector_env(REACH, 1, REACH_ENVS, workers=1, env_kwargs=kwargs, wrappers=(progress,))
+    config = reach_config(updates_per_step=0.5)
+    start = time.perf_counter()
+    agent, state, done = run_reach_per_step(config, env, SHAPED_STEPS)
+    rate = success_rate(agent, state, episodes=50)
+    print(f"SAC shaped ImageReach: success {rate:.2f} after {time.perf_counter() - start:.0f} s")
+    assert done == (SHAPED_STEPS - 256) // 2
+    assert rate >= SHAPED_THRESHOLD
+
+
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="does not learn ImageReach in this budget: the critic stays flat in the action "
-    "(policy entropy at its maximum, log 4); measured success 0.00-0.10, random ~0.08. Also "
-    "tried: 16 envs, 10k-30k env steps, ratio 0.1-0.25, batch 64/128, step_size 0.3 training, "
-    "fixed alpha 0.01, convs (16, 16), polyak keep 0.9-0.98, lr 1e-3/3e-3: 0.00-0.08",
+    reason="does not learn the sparse ImageReach in this budget: the critic stays almost flat "
+    "in the action (std of Q over random actions ~0.01 against ~0.1 with the progress "
+    "reward), alpha decays towards 0 and the policy collapses onto that flat Q. Measured "
+    "deterministic success 0.02-0.08 (random ~0.08) at 16k-20k env steps with step_size "
+    "0.3, ratio 0.5, batch 64/128, initial alpha 0.2/0.05/0.01, fixed alpha 0.01; "
+    "actor_trains_torso=True diverges (Q ~ -400). See the shaped test for what does learn.",
 )
-def test_learns_image_reach():
-    # Budget: 100 iterations x 32 env steps = 3200 steps, 2944 updates of batch 64.
-    agent, state, done, _ = run_reach(reach_config(), iterations=100)
-    assert done == 3200 - 256
-    assert success_rate(agent, state, episodes=50) >= 0.6
+def test_learns_sparse_image_reach():
+    """Budget: 16000 env steps (8 envs), 7872 updates of batch 64, about 60 s of one core."""
+    env = make_reach_env(REACH_ENVS, {"step_size": REACH_STEP_SIZE})
+    agent, state, done = run_reach_per_step(reach_config(updates_per_step=0.5), env, SPARSE_STEPS)
+    assert done == (SPARSE_STEPS - 256) // 2
+    assert success_rate(agent, state, episodes=50) >= SPARSE_THRESHOLD

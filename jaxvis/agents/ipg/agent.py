@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxvis.agents.base import gradient_step, polyak_update
+from jaxvis.agents.base import gradient_step, polyak_update, scan_epochs
 from jaxvis.agents.ipg.config import IPGConfig
 from jaxvis.agents.onpolicy import (
     SeasonBatch,
@@ -42,6 +42,7 @@ from jaxvis.agents.onpolicy import (
     check_rollout,
     clipped_gaussian_act,
     clipped_mean,
+    finish_season,
     flatten_season,
     init_params,
     make_season_batch,
@@ -204,14 +205,36 @@ class IPGAgent:
 
     def update(self, state: IPGState, batch: IPGBatch, key: PRNGKey) -> tuple[IPGState, Metrics]:
         """One season's update (module docstring). Metrics are means over the update."""
+        return scan_epochs(self, state, batch, key)
+
+    def prepare(
+        self, state: IPGState, batch: IPGBatch, key: PRNGKey
+    ) -> tuple[SeasonBatch, tuple[jax.Array, Transition]]:
+        """The season batch, and per epoch a key and the epoch's replay batch."""
         cfg = self.config
         check_rollout(batch.rollout, self.obs_shape, self.action_dim)
         check_rollout(batch.replay, self.obs_shape, self.action_dim)
         chex.assert_shape(batch.replay.reward, (cfg.num_epochs, cfg.replay_batch_size))
         season = self._season_batch(state.params, batch.rollout)
-        keys = jax.random.split(key, cfg.num_epochs)
-        state, metrics = jax.lax.scan(partial(self._epoch, season), state, (keys, batch.replay))
-        return state.replace(step=state.step + 1), jax.tree.map(jnp.mean, metrics)
+        return season, (jax.random.split(key, cfg.num_epochs), batch.replay)
+
+    def epoch(
+        self,
+        state: IPGState,
+        season: SeasonBatch,
+        x: tuple[PRNGKey, Transition],
+        unroll: bool = False,
+    ) -> tuple[IPGState, Metrics]:
+        """All on-policy minibatches against one replay batch, then one critic step."""
+        key, replay = x
+        step = partial(self._onpolicy_step, replay.obs)
+        cfg = self.config
+        state, metrics = scan_minibatches(step, state, season, key, cfg.num_minibatches, unroll)
+        state, critic_loss = self._critic_step(state, replay)
+        return state, {**metrics, "critic/loss": critic_loss}
+
+    def finish(self, state: IPGState, metrics: Metrics) -> tuple[IPGState, Metrics]:
+        return finish_season(state, metrics)
 
     def _season_batch(self, params: Params, rollout: Transition) -> SeasonBatch:
         """Shared GAE; with the control variate the signal is ``A - A_w`` before normalising."""
@@ -225,16 +248,6 @@ class IPGAgent:
         return make_season_batch(
             self.networks, params, rollout, adv, target, cfg.per_dimension_ratio
         )
-
-    def _epoch(
-        self, season: SeasonBatch, state: IPGState, xs: tuple[PRNGKey, Transition]
-    ) -> tuple[IPGState, Metrics]:
-        """All on-policy minibatches against one replay batch, then one critic step."""
-        key, replay = xs
-        step = partial(self._onpolicy_step, replay.obs)
-        state, metrics = scan_minibatches(step, state, season, key, self.config.num_minibatches)
-        state, critic_loss = self._critic_step(state, replay)
-        return state, {**metrics, "critic/loss": critic_loss}
 
     def _onpolicy_step(
         self, replay_obs: jax.Array, state: IPGState, batch: SeasonBatch

@@ -21,11 +21,13 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from jaxvis.agents.base import scan_epochs
 from jaxvis.agents.onpolicy import (
     SeasonBatch,
     actor_then_baseline_step,
     check_rollout,
     clipped_gaussian_act,
+    finish_season,
     init_params,
     make_season_batch,
     onpolicy_parts,
@@ -111,6 +113,12 @@ class PPOAgent:
     ) -> tuple[PPOState, Metrics]:
         """One season's update on ``rollout`` ``[T, E]`` (any ``T * E`` divisible by
         ``num_minibatches``). Metrics are means over all minibatch steps."""
+        return scan_epochs(self, state, rollout, key)
+
+    def prepare(
+        self, state: PPOState, rollout: Transition, key: PRNGKey
+    ) -> tuple[SeasonBatch, jax.Array]:
+        """The season batch (GAE from the unchanged params) and one key per epoch."""
         check_rollout(rollout, self.obs_shape, self.action_dim)
         cfg = self.config
         adv, target = season_advantages(
@@ -124,14 +132,18 @@ class PPOAgent:
         batch = make_season_batch(
             self.networks, state.params, rollout, adv, target, cfg.per_dimension_ratio
         )
-        keys = jax.random.split(key, cfg.num_epochs)
-        state, metrics = jax.lax.scan(partial(self._epoch, batch), state, keys)
-        return state.replace(step=state.step + 1), jax.tree.map(jnp.mean, metrics)
+        return batch, jax.random.split(key, cfg.num_epochs)
 
-    def _epoch(self, batch: SeasonBatch, state: PPOState, key: PRNGKey) -> tuple[PPOState, Metrics]:
+    def epoch(
+        self, state: PPOState, batch: SeasonBatch, key: PRNGKey, unroll: bool = False
+    ) -> tuple[PPOState, Metrics]:
+        """One pass over the season in ``num_minibatches`` minibatches."""
         return scan_minibatches(
-            self._minibatch_step, state, batch, key, self.config.num_minibatches
+            self._minibatch_step, state, batch, key, self.config.num_minibatches, unroll
         )
+
+    def finish(self, state: PPOState, metrics: Metrics) -> tuple[PPOState, Metrics]:
+        return finish_season(state, metrics)
 
     def _minibatch_step(self, state: PPOState, batch: SeasonBatch) -> tuple[PPOState, Metrics]:
         """One actor step, then one baseline step (the original's order)."""

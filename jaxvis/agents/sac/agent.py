@@ -32,20 +32,27 @@ import flax.struct
 import gymnasium
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optax
 
-from jaxvis.agents.base import gradient_step, make_loss_optimizer, polyak_update, prefixed
+from jaxvis.agents.base import (
+    check_spaces,
+    gradient_step,
+    make_loss_optimizer,
+    polyak_update,
+    prefixed,
+    scan_epochs,
+)
 from jaxvis.agents.sac.config import SACConfig
 from jaxvis.losses.policy import sac_actor_loss
 from jaxvis.losses.temperature import temperature_loss
 from jaxvis.losses.value import mse_loss, soft_q_target
-from jaxvis.networks import Networks, make_networks
+from jaxvis.networks import Networks
 from jaxvis.networks.distributions import (
     sample_tanh_gaussian,
     tanh_gaussian_log_prob,
     tanh_gaussian_mode,
 )
+from jaxvis.networks.goal import make_agent_networks
 from jaxvis.types import Metrics, Params, PRNGKey, Transition
 
 TARGET_SUBTREES = ("torso", "critic")  # what the polyak target network copies
@@ -133,32 +140,6 @@ def alpha_loss(
 ) -> tuple[jax.Array, jax.Array]:
     """:func:`temperature_loss` (eq. 18) with ``alpha = exp(log_alpha)`` as aux."""
     return temperature_loss(log_alpha, log_pi, target_entropy), jnp.exp(log_alpha)
-
-
-def check_spaces(
-    config: SACConfig, obs_space: gymnasium.spaces.Space, action_space: gymnasium.spaces.Space
-) -> None:
-    """Raises ValueError unless the spaces suit ``config.network`` (uint8 images, symmetric
-    Box actions whose bound equals ``network.action_bound``)."""
-    if not isinstance(obs_space, gymnasium.spaces.Box) or obs_space.dtype != np.uint8:
-        raise ValueError(f"make_sac obs_space={obs_space} is not allowed; allowed: uint8 Box")
-    stack = config.network.frame_stack
-    expected = "(H, W, C)" if stack == 1 else f"({stack}, H, W, C)"
-    shape = obs_space.shape
-    if len(shape) != (3 if stack == 1 else 4) or (stack > 1 and shape[0] != stack):
-        raise ValueError(
-            f"make_sac obs_space.shape={shape} is not allowed with network.frame_stack="
-            f"{stack}; allowed: {expected}"
-        )
-    if not isinstance(action_space, gymnasium.spaces.Box) or len(action_space.shape) != 1:
-        raise ValueError(f"make_sac action_space={action_space} is not allowed; allowed: 1-D Box")
-    high, low = np.asarray(action_space.high), np.asarray(action_space.low)
-    bound = config.network.action_bound
-    if not (np.allclose(high, bound) and np.allclose(low, -bound)):
-        raise ValueError(
-            f"make_sac action_space bounds [{low}, {high}] are not allowed; allowed: symmetric "
-            f"[-b, b] with b = network.action_bound = {bound}"
-        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -273,11 +254,21 @@ class SACAgent:
     ) -> tuple[SACState, Metrics]:
         """``N`` :meth:`update` steps over ``batches [N, B]`` in one scan (acme
         ``process_multiple_batches``); metrics are the last step's."""
+        return scan_epochs(self, state, batches, key)
+
+    def prepare(
+        self, state: SACState, batches: Transition, key: PRNGKey
+    ) -> tuple[None, tuple[Transition, jax.Array]]:
+        """The ``EpochAgent`` stages of :meth:`update_many`: one "epoch" is one step."""
         num_steps = jax.tree.leaves(batches)[0].shape[0]
-        keys = jax.random.split(key, num_steps)
-        state, metrics = jax.lax.scan(
-            lambda carry, inputs: self.update(carry, *inputs), state, (batches, keys)
-        )
+        return None, (batches, jax.random.split(key, num_steps))
+
+    def epoch(
+        self, state: SACState, context: None, x: tuple[Transition, PRNGKey], unroll: bool = False
+    ) -> tuple[SACState, Metrics]:
+        return self.update(state, *x)
+
+    def finish(self, state: SACState, metrics: Metrics) -> tuple[SACState, Metrics]:
         return state, jax.tree.map(lambda m: m[-1], metrics)
 
     def _check_batch(self, batch: Transition) -> None:
@@ -303,11 +294,12 @@ def make_sac(
     """Builds the SAC agent for these spaces.
 
     Raises:
-        ValueError: if the spaces do not suit ``config`` (see :func:`check_spaces`).
+        ValueError: if the spaces do not suit ``config`` (``agents.base.check_spaces``:
+            uint8 images, (state, goal) pairs when goal-conditioned, symmetric Box actions
+            whose bound equals ``network.action_bound``).
     """
-    check_spaces(config, obs_space, action_space)
-    action_dim = int(action_space.shape[0])
-    networks = make_networks(config.network, action_dim)
+    _, action_dim = check_spaces("make_sac", config.network, obs_space, action_space)
+    networks = make_agent_networks(config.network, action_dim)
     obs = jnp.zeros((1, *obs_space.shape), jnp.uint8)
     example = jax.eval_shape(networks.init, jax.random.key(0), obs, jnp.zeros((1, action_dim)))
     optimizer = functools.partial(

@@ -38,7 +38,7 @@ def _check_positive(name: str, value: Any) -> None:
 
 
 def _check_network(network: Any) -> None:
-    """SAC needs the tanh-Gaussian actor and exactly two Q critics, with no goal inputs."""
+    """SAC needs the tanh-Gaussian actor and exactly two Q critics."""
     if not isinstance(network, NetworkConfig):
         _fail("network", network, "a NetworkConfig")
     if network.policy != "tanh_gaussian":
@@ -49,8 +49,6 @@ def _check_network(network: Any) -> None:
         _fail("network.num_q", network.num_q, "2 (twin Q with the min over both targets)")
     if network.resolved_norm == "batch":
         _fail("network.norm", network.norm, "'auto', 'affine' or 'none' (no running stats)")
-    if network.goal_conditioned:
-        _fail("network.goal_conditioned", True, "False (SAC batches carry no goal yet)")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -1,0 +1,89 @@
+"""How an agent's season update runs over seeds: one scanned jit, or host-driven epochs.
+
+An :class:`~jaxvis.agents.base.EpochAgent` update is ``prepare``, ``epoch`` over the prepared
+inputs' leading axis, then ``finish``. Two loops give the same numbers (tested):
+- ``"scan"``: :func:`~jaxvis.agents.base.scan_epochs` (PPO's and IPG's ``update``, SAC's
+  ``update_many``: a ``lax.scan`` of the epochs) in one call per seed path; right
+  for accelerators, where one dispatch per update is best;
+- ``"host"``: ``prepare``, each epoch with its minibatches unrolled, and ``finish`` as separate
+  jitted calls, the epochs looped in Python. XLA:CPU runs CNN update steps inside a while loop
+  about 20x slower than unrolled (``benchmarks/scan_vs_loop.py``: 21 s vs 0.9 s for one PPO
+  epoch of 8 x 128 on the Kuka net), and unrolling every epoch would make compile time grow
+  with ``num_epochs``; so ``"auto"`` picks host on the CPU and scan elsewhere.
+Either loop composes with either seed path of :func:`jaxvis.training.seeds.over_seeds`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from functools import partial
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from jaxvis.agents.base import EpochAgent, scan_epochs
+from jaxvis.training.seeds import over_seeds
+from jaxvis.types import Metrics
+
+UPDATE_LOOPS = ("auto", "scan", "host")
+
+
+def resolve_update_loop(loop: str, backend: str | None = None) -> str:
+    """``"scan"`` or ``"host"``; ``"auto"`` is host on the CPU, scan elsewhere."""
+    if loop not in UPDATE_LOOPS:
+        raise ValueError(f"update_loop={loop!r} is not allowed; allowed: {UPDATE_LOOPS}")
+    if loop != "auto":
+        return loop
+    return "host" if (backend or jax.default_backend()) == "cpu" else "scan"
+
+
+@partial(jax.jit, static_argnums=1)
+def _epoch_slices(xs: Any, num_epochs: int) -> list[Any]:
+    """``xs`` with leaves ``[S, N, ...]`` -> ``N`` trees ``[S, ...]`` in one dispatch."""
+    return [jax.tree.map(lambda leaf, i=i: leaf[:, i], xs) for i in range(num_epochs)]
+
+
+@jax.jit
+def _stack_epochs(metrics: list[Metrics]) -> Metrics:
+    """``N`` metric dicts ``[S]`` -> one dict ``[S, N]``."""
+    return jax.tree.map(lambda *m: jnp.stack(m, axis=1), *metrics)
+
+
+@dataclasses.dataclass(frozen=True)
+class HostEpochs:
+    """The host loop: seed-wrapped ``prepare``, unrolled ``epoch`` and ``finish`` calls."""
+
+    prepare: Callable[..., tuple[Any, Any]]
+    epoch: Callable[..., tuple[Any, Metrics]]
+    finish: Callable[..., tuple[Any, Metrics]]
+
+    def __call__(self, state: Any, batch: Any, key: jax.Array) -> tuple[Any, Metrics]:
+        """Same contract as the scanned update: seed-stacked state, batch and keys."""
+        context, xs = self.prepare(state, batch, key)
+        num_epochs = jax.tree.leaves(xs)[0].shape[1]
+        metrics = []
+        for x in _epoch_slices(xs, num_epochs):
+            state, epoch_metrics = self.epoch(state, context, x)
+            metrics.append(epoch_metrics)
+        return self.finish(state, _stack_epochs(metrics))
+
+
+def make_update(
+    agent: EpochAgent, seed_path: str = "auto", loop: str = "auto"
+) -> Callable[[Any, Any, jax.Array], tuple[Any, Metrics]]:
+    """``update(states [S], batches [S], keys [S]) -> (states [S], metrics [S])``.
+
+    Args:
+        agent: the agent; its stages must be pure per seed.
+        seed_path: ``over_seeds`` path (``"auto"``, ``"vmap"``, ``"sequential"``).
+        loop: ``"auto"``, ``"scan"`` or ``"host"`` (module docstring).
+    """
+    if resolve_update_loop(loop) == "scan":
+        return over_seeds(partial(scan_epochs, agent), seed_path)
+    return HostEpochs(
+        prepare=over_seeds(agent.prepare, seed_path),
+        epoch=over_seeds(partial(agent.epoch, unroll=True), seed_path),
+        finish=over_seeds(agent.finish, seed_path),
+    )
