@@ -33,3 +33,25 @@ class Transition(NamedTuple):
     next_obs: jax.Array
     terminated: jax.Array
     truncated: jax.Array
+
+
+class GoalTransition(NamedTuple):
+    """A :class:`Transition` with the goal it is conditioned on (HER), batched ``[B]``.
+
+    Attributes:
+        obs: like ``Transition.obs``, ``[B, (F,) H, W, C]``.
+        action: float32 ``[B, A]``.
+        reward: float32 ``[B]``, the env reward or, for a relabelled copy, the hindsight one.
+        next_obs: like ``obs``.
+        terminated: bool ``[B]``, env termination and/or goal reached (see ``HERConfig``).
+        truncated: bool ``[B]``, the env's time-limit truncation.
+        goal: like ``obs``: the episode's desired goal or a hindsight goal, same dtype/shape.
+    """
+
+    obs: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    next_obs: jax.Array
+    terminated: jax.Array
+    truncated: jax.Array
+    goal: jax.Array

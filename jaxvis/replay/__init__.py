@@ -1,10 +1,11 @@
-"""Device-side storage: the frame-deduplicating replay buffer and the season rollout.
+"""Device-side storage: the frame-deduplicating replay buffer, HER and the season rollout.
 
-The buffer's functions are re-exported here (``jaxvis.replay.add`` ...); the on-policy season
-storage lives in :mod:`jaxvis.replay.rollout` (``rollout.init``, ``rollout.add`` ...).
+The buffer's functions are re-exported here (``jaxvis.replay.add`` ...), and so is HER's API
+(:mod:`jaxvis.replay.her`: ``her_sample``, ``HERConfig`` ...); the on-policy season storage
+lives in :mod:`jaxvis.replay.rollout` (``rollout.init``, ``rollout.add`` ...).
 """
 
-from jaxvis.replay import rollout
+from jaxvis.replay import her, rollout
 from jaxvis.replay.buffer import (
     DEFAULT_CAPACITY,
     DEFAULT_EXTRA_FRAMES,
@@ -13,7 +14,9 @@ from jaxvis.replay.buffer import (
     EpisodeInfo,
     add,
     can_sample,
+    desired_goal,
     episode_info,
+    episode_slot,
     gather,
     init,
     make_buffer,
@@ -22,24 +25,51 @@ from jaxvis.replay.buffer import (
     sampleable,
     size,
 )
+from jaxvis.replay.her import (
+    HER_NAMES,
+    HERConfig,
+    SuccessStore,
+    feature_hindsight_reward,
+    her_sample,
+    hindsight_reward,
+    parse_her,
+    relabel,
+    select_goals,
+    success_add,
+    success_init,
+)
 from jaxvis.replay.rollout import RolloutState
 
 __all__ = [
     "DEFAULT_CAPACITY",
     "DEFAULT_EXTRA_FRAMES",
+    "HER_NAMES",
     "Buffer",
     "BufferState",
     "EpisodeInfo",
+    "HERConfig",
     "RolloutState",
+    "SuccessStore",
     "add",
     "can_sample",
+    "desired_goal",
     "episode_info",
+    "episode_slot",
+    "feature_hindsight_reward",
     "gather",
+    "her",
+    "her_sample",
+    "hindsight_reward",
     "init",
     "make_buffer",
+    "parse_her",
+    "relabel",
     "rollout",
     "sample",
     "sample_indices",
     "sampleable",
+    "select_goals",
     "size",
+    "success_add",
+    "success_init",
 ]

@@ -22,19 +22,26 @@ Stacks are rebuilt from indices exactly as ``FrameStack`` builds them: at an epi
 new one, so the indices are those of the last ``F`` frames clamped at the episode's first.
 
 Sampling (:func:`sample`) is uniform with replacement over *sampleable* transitions: those still
-in the transition ring whose oldest frame is still in the frame ring (the stack indices never
-decrease, so that test covers the whole stack and the next frame). A transition whose frames
-were overwritten is never sampled, hence wrap-around drops the oldest and no sample mixes two
-episodes' frames.
+in the transition ring whose episode's first transition is still in the transition ring with
+its frames still in the frame ring. The episode's first frame is its oldest and frame indices
+never decrease, so that test covers the whole stack and the next frame; and it keeps every
+sampled transition's desired goal (the episode's initial observation, :func:`desired_goal`)
+and later transitions (HER's hindsight goals) reachable. A transition whose frames or episode
+start were overwritten is never sampled, hence wrap-around drops the oldest, no sample mixes
+two episodes' frames, and an episode of more than ``C`` steps is sampleable only for its first
+``C`` positions while they are kept.
 
 Frame-ring sizing: ``N = C + ceil(extra_frames * C) + F``. The last ``C`` adds write ``C``
 frames plus one per episode start among them, and the oldest kept transition may reach ``F``
-frames further back (its stack history and own obs frame). So every kept transition stays
-sampleable while the kept episodes average at least ``1 / extra_frames`` steps (4 at the
-default 0.25; Kuka's average about 8, SPEC's 128 episodes per 1024-step season); with
-shorter episodes the oldest kept transitions become unsampleable a little before the transition
-ring overwrites them. :func:`size` counts the sampleable ones. For 20000 Kuka transitions
-(48x48x3, stack 7) the state is about 174 MB, against 1.9 GB for both stacks per transition.
+frames further back (its stack history and own obs frame). So every kept transition whose
+episode start is kept stays sampleable while the kept episodes average at least
+``1 / extra_frames`` steps (4 at the default 0.25; Kuka's average about 8, SPEC's 128 episodes
+per 1024-step season); with shorter episodes the oldest kept transitions become unsampleable a
+little before the transition ring overwrites them. The kept tail of an episode whose first
+transition the ring overwrote is unsampleable too. :func:`size` counts the sampleable ones.
+For 20000 Kuka
+transitions (48x48x3, stack 7) the state is about 174 MB, against 1.9 GB for both stacks per
+transition.
 
 Episode bookkeeping (for HER): each transition keeps its stream-local ``episode_id`` and its
 position ``episode_step`` in that episode, and a per-stream table indexed by
@@ -105,9 +112,10 @@ class BufferState:
 class EpisodeInfo(NamedTuple):
     """Where sampled transitions sit in their episodes, all int32 ``[B]``.
 
-    The transition at position ``k`` (``step <= k < length``) of the same episode is in the
-    same stream at slot ``(slot + k - step) % C``; all of them are sampleable whenever the
-    transition at ``slot`` is, since later transitions' frames are newer.
+    The transition at position ``k`` (``0 <= k < length``) of the same episode is in the
+    same stream at slot ``(slot + k - step) % C``; all of them are stored with their frames
+    whenever the transition at ``slot`` is sampleable (the first by the sampleable rule, later
+    ones because they are newer).
 
     Attributes:
         stream: env stream of the transition.
@@ -323,12 +331,28 @@ def add(state: BufferState, batch: Transition) -> BufferState:
     )
 
 
+def _oldest_frames(state: BufferState) -> jax.Array:
+    """Int32 ``[E, C]``: the oldest frame index of each slot's obs (its stack's first)."""
+    return state.obs_frames[..., 0] if _stacked(state) else state.obs_frames
+
+
 def sampleable(state: BufferState) -> jax.Array:
-    """Bool ``[E, C]``: the slot holds a transition whose frames are all still stored."""
+    """Bool ``[E, C]``: the slot holds a transition whose episode's first transition is still
+    in the transition ring with all its frames still in the frame ring.
+
+    The first transition is ``episode_step`` adds older, so it is kept iff the slot's age
+    (adds since it was written, minus one) plus ``episode_step`` is below ``C``. Its frames are
+    the episode's oldest (every stack slot points at the first frame), so when they are kept
+    every frame of the episode's later transitions is kept too.
+    """
     slots, frame_slots = _slots(state)
-    written = jnp.arange(slots) < state.step_count
-    oldest = state.obs_frames[..., 0] if _stacked(state) else state.obs_frames
-    return written & (oldest >= (state.frame_count - frame_slots)[:, None])
+    slot = jnp.arange(slots)
+    written = slot < state.step_count
+    age = (state.step_count - 1 - slot) % slots
+    first_kept = age + state.episode_step < slots
+    first = (slot - state.episode_step) % slots
+    first_frames = jnp.take_along_axis(_oldest_frames(state), first, axis=1)
+    return written & first_kept & (first_frames >= (state.frame_count - frame_slots)[:, None])
 
 
 def size(state: BufferState) -> jax.Array:
@@ -358,18 +382,23 @@ def sample_indices(
     return (flat // slots).astype(jnp.int32), (flat % slots).astype(jnp.int32)
 
 
+def _observations(state: BufferState, stream: jax.Array, frames: jax.Array) -> jax.Array:
+    """Observations ``[B, (F,) *frame_shape]`` from absolute frame indices ``[B(, F)]``."""
+    _, frame_slots = _slots(state)
+    rows = stream[:, None] if _stacked(state) else stream
+    return state.frames[rows, frames % frame_slots]
+
+
 def gather(state: BufferState, stream: jax.Array, slot: jax.Array) -> Transition:
     """The transitions at ``(stream, slot)`` (int ``[B]``), stacks rebuilt: ``Transition [B]``."""
     chex.assert_equal_shape([stream, slot])
-    _, frame_slots = _slots(state)
     obs_frames = state.obs_frames[stream, slot]
     next_frames = _push(obs_frames, _newest_index(obs_frames, stream.ndim) + 1)
-    rows = stream[:, None] if _stacked(state) else stream
     return Transition(
-        obs=state.frames[rows, obs_frames % frame_slots],
+        obs=_observations(state, stream, obs_frames),
         action=state.action[stream, slot],
         reward=state.reward[stream, slot],
-        next_obs=state.frames[rows, next_frames % frame_slots],
+        next_obs=_observations(state, stream, next_frames),
         terminated=state.terminated[stream, slot],
         truncated=state.truncated[stream, slot],
     )
@@ -391,6 +420,26 @@ def episode_info(state: BufferState, stream: jax.Array, slot: jax.Array) -> Epis
         step=state.episode_step[stream, slot],
         length=state.episode_length[stream, episode % slots],
     )
+
+
+def episode_slot(state: BufferState, info: EpisodeInfo, position: jax.Array) -> jax.Array:
+    """Int32 ``[B]``: the slot, in stream ``info.stream``, of position ``position`` (int
+    ``[B]``, ``0 <= position < info.length``) of each transition's episode."""
+    slots, _ = _slots(state)
+    return ((info.slot + position - info.step) % slots).astype(jnp.int32)
+
+
+def desired_goal(state: BufferState, stream: jax.Array, slot: jax.Array) -> jax.Array:
+    """The desired goal of the transitions at ``(stream, slot)`` (int ``[B]``): their
+    episode's initial observation, ``[B, (F,) *frame_shape]`` (a stack of the first frame).
+
+    It is the obs of the episode's first transition, at slot ``(slot - episode_step) % C`` of
+    the same stream, which :func:`sampleable` guarantees is still stored.
+    """
+    chex.assert_equal_shape([stream, slot])
+    slots, _ = _slots(state)
+    first = (slot - state.episode_step[stream, slot]) % slots
+    return _observations(state, stream, state.obs_frames[stream, first])
 
 
 @dataclasses.dataclass(frozen=True)

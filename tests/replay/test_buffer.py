@@ -20,6 +20,7 @@ from jaxvis.envs.wrappers import FrameStack
 from jaxvis.replay import (
     add,
     can_sample,
+    desired_goal,
     episode_info,
     gather,
     init,
@@ -38,6 +39,7 @@ _add = jax.jit(add)
 _sample = jax.jit(sample, static_argnums=2)
 _gather = jax.jit(gather)
 _episode_info = jax.jit(episode_info)
+_desired_goal = jax.jit(desired_goal)
 
 
 class _Counting(gym.Env):
@@ -224,6 +226,69 @@ def test_episode_info_locates_the_episode_and_its_later_transitions():
         other = _episode_info(state, stream, (slot + k) % 12)
         np.testing.assert_array_equal(other.episode_id[later], info.episode_id[later])
         np.testing.assert_array_equal(other.step[later], info.step[later] + k)
+
+
+def _scripted_rows(lengths: tuple[int, ...]) -> list[Transition]:
+    """One stream, unstacked frames ``uint8 [2, 2, 3]`` with pixels (episode, step, 0), one
+    terminated episode per entry of ``lengths``."""
+    frame = lambda e, k: np.full((1, 2, 2, 3), [e, k, 0], np.uint8)  # noqa: E731
+    rows = []
+    for episode, length in enumerate(lengths):
+        for k in range(length):
+            rows.append(
+                Transition(
+                    obs=frame(episode, k),
+                    action=np.array([[len(rows), 0.0]], np.float32),
+                    reward=np.zeros(1, np.float32),
+                    next_obs=frame(episode, k + 1),
+                    terminated=np.array([k == length - 1]),
+                    truncated=np.array([False]),
+                )
+            )
+    return rows
+
+
+def test_sampleable_only_while_the_episode_start_is_in_the_transition_ring():
+    rows = _scripted_rows((1, 3, 5, 2))  # steps t = 0 | 1-3 | 4-8 | 9-10
+    state = _fill(rows[:8], capacity=4)  # slots hold t = 4..7: episode 2, steps 0..3
+    np.testing.assert_array_equal(sampleable(state), [[True] * 4])
+    state = _add(state, rows[8])  # t = 4, episode 2's start, is overwritten by t = 8
+    np.testing.assert_array_equal(sampleable(state), [[False] * 4])
+    state = _add(state, rows[9])  # t = 9 starts episode 3, in slot 1
+    np.testing.assert_array_equal(sampleable(state), [[False, True, False, False]])
+
+
+def test_sampleable_only_while_the_episode_start_frames_are_stored():
+    rows = _scripted_rows((3, 1))
+    state = _fill(rows, capacity=4, extra_frames=0.0)  # N = C + 1 = 5 frame slots
+    # Frames: t0 obs 0 / next 1, t1 next 2, t2 next 3, t3 (a start) obs 4 / next 5: 6 frames,
+    # so frame 0 is gone. t1 and t2 still have their own frames (1..3) but not episode 0's
+    # first, its desired goal.
+    np.testing.assert_array_equal(state.frame_count, [6])
+    np.testing.assert_array_equal(sampleable(state), [[False, False, False, True]])
+
+
+def test_desired_goal_is_the_episode_initial_observation():
+    rows = _rows(num_envs=2, num_steps=12, stack=3)
+    state = _fill(rows, capacity=24)
+    stream, slot = _all_slots(2, 12)
+    goal = np.asarray(_desired_goal(state, stream, slot))
+    chex.assert_shape(goal, (24, 3, 2, 2, 3))
+    obs = np.asarray(_gather(state, stream, slot).obs[:, -1, 0, 0])  # (episode, step, stream)
+    # A reset stack repeats the first frame (episode, 0, stream) in all F slots.
+    expected = np.broadcast_to(
+        np.stack([obs[:, 0], np.zeros_like(obs[:, 0]), obs[:, 2]], -1)[:, None, None, None],
+        goal.shape,
+    )
+    np.testing.assert_array_equal(goal, expected)
+    # ... which is exactly the recorded obs of the episode's first transition.
+    first = _by_id(rows)
+    starts = np.flatnonzero(first.obs[:, -1, 0, 0, 1] == 0)
+    for g, (e, s) in zip(goal, obs[:, [0, 2]], strict=True):
+        match = starts[
+            (first.obs[starts, -1, 0, 0, 0] == e) & (first.obs[starts, -1, 0, 0, 2] == s)
+        ]
+        np.testing.assert_array_equal(g, first.obs[match[0]])
 
 
 def test_can_sample_threshold():
