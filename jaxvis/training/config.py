@@ -1,0 +1,388 @@
+"""The run's typed configuration: :class:`RunConfig`, built from CLI options and overrides.
+
+Sources, lowest priority first (SPEC §6, DESIGN §5):
+1. the algorithm's default agent config (``XConfig()``, or ``XConfig.paper_table()`` with
+   ``preset='paper-table'``), plus what follows from other choices: HER turns on
+   ``network.goal_conditioned`` and PPO/IPG's ``agent.season_steps`` follows ``season_steps``;
+2. the flat CLI options (``--attention`` -> ``agent.network.attention``, ``--stack`` ->
+   ``agent.network.frame_stack``, ``--lstm`` -> ``agent.network.use_lstm``, ...);
+3. the ``--config`` file (YAML or TOML: a nested mapping of field names);
+4. the ``--set key.path=value`` strings, in the order given.
+
+Every override is coerced by the field's annotation (``int``, ``float``, ``bool``, ``str``,
+``tuple[int, ...]``, ``X | None``) and applied with ``dataclasses.replace``, so the configs'
+own ``__post_init__`` validate the values. Unknown keys and wrong types raise ``ValueError``
+naming the dotted key (``RunConfig.agent.network.attention``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tomllib
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NoReturn
+
+import yaml
+
+from jaxvis.agents.ipg.config import IPGConfig
+from jaxvis.agents.ppo.config import PPOConfig
+from jaxvis.agents.sac.config import SACConfig
+from jaxvis.envs import ENV_IDS
+from jaxvis.training.seeds import SEED_PATHS
+
+AgentConfig = SACConfig | PPOConfig | IPGConfig
+
+ALGOS = ("sac", "ppo", "ipg")
+AGENT_CONFIGS: dict[str, type] = {"sac": SACConfig, "ppo": PPOConfig, "ipg": IPGConfig}
+# HER goal choice (paper Sec. III-F); '-F' variants relabel only failed episodes.
+HER_MODES = ("none", "success", "final", "future", "success-F", "final-F", "future-F")
+UPDATE_LOOPS = ("auto", "scan", "host")
+PRESETS = ("code", "paper-table")
+ENV_ALIASES = {
+    "kuka": "jaxvis/KukaDiverseObject-v0",
+    "kuka-test": "jaxvis/KukaDiverseObjectTest-v0",
+    "racecar": "jaxvis/RacecarZED40-v0",
+    "racecar-raw": "jaxvis/RacecarZED-v0",
+    "reach": "jaxvis/ImageReach-v0",
+}
+# Marks a config.json as written by jaxvis (``--resume`` refuses anything else).
+CONFIG_FORMAT = "jaxvis.RunConfig/1"
+CONFIG_FILENAME = "config.json"
+# CLI option -> dotted config key; the other options map to the RunConfig field of their name.
+NETWORK_OPTIONS = {
+    "attention": "attention",
+    "arch": "arch",
+    "stack": "frame_stack",
+    "lstm": "use_lstm",
+}
+RUN_OPTIONS = (
+    "algo",
+    "her",
+    "env",
+    "seeds",
+    "envs_per_seed",
+    "workers",
+    "seasons",
+    "season_steps",
+    "eval_episodes",
+    "checkpoint_every",
+    "seed_path",
+    "seed",
+    "update_loop",
+)
+
+
+def _fail(name: str, value: Any, allowed: str) -> NoReturn:
+    raise ValueError(f"RunConfig.{name}={value!r} is not allowed; allowed: {allowed}")
+
+
+def _check_int(name: str, value: Any, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        _fail(name, value, f"int >= {minimum}")
+
+
+def _check_choice(name: str, value: Any, allowed: tuple) -> None:
+    if value not in allowed:
+        _fail(name, value, f"one of {allowed}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunConfig:
+    """One training run: S seeds x E envs in one process (SPEC §6)."""
+
+    algo: str = "ipg"  # 'sac' | 'ppo' | 'ipg'
+    her: str = "none"  # HER goal choice, one of HER_MODES; off-policy replay only (not PPO)
+    env: str = "jaxvis/KukaDiverseObject-v0"  # a registered jaxvis env id (aliases resolved)
+    seeds: int = 1  # independent seeds, vmapped (or looped) over a leading axis S
+    envs_per_seed: int = 1  # training sub-envs per seed, E
+    workers: int | None = None  # env worker processes; None = one per sub-env (auto)
+    seasons: int = 35  # seasons to train (SPEC §6: Kuka 35, Racecar 50)
+    season_steps: int = 1024  # env steps per seed per season (SPEC §6), split over E envs
+    eval_episodes: int = 50  # deterministic validation episodes per seed after each season
+    checkpoint_every: int = 1  # seasons between checkpoints
+    seed_path: str = "auto"  # how seeds run: 'vmap', 'sequential', 'auto' (training/seeds.py)
+    seed: int = 0  # base seed: seed i uses seed + i, sub-env j of all S*E uses seed + j
+    # The N updates of one host call: 'scan' = one lax.scan, 'host' = a Python loop of jitted
+    # steps, 'auto' = the loop's choice per backend (XLA:CPU compiles long scans slowly).
+    update_loop: str = "auto"
+    agent: AgentConfig = dataclasses.field(default_factory=IPGConfig)  # matches algo
+
+    def __post_init__(self) -> None:
+        _check_choice("algo", self.algo, ALGOS)
+        _check_choice("her", self.her, HER_MODES)
+        if self.algo == "ppo" and self.her != "none":
+            _fail("her", self.her, "'none' with algo='ppo' (HER relabels a replay buffer)")
+        _check_choice("env", self.env, ENV_IDS)
+        for name in ("seeds", "envs_per_seed", "seasons", "season_steps", "eval_episodes"):
+            _check_int(name, getattr(self, name), 1)
+        _check_int("checkpoint_every", self.checkpoint_every, 1)
+        _check_int("seed", self.seed, 0)
+        if self.workers is not None:
+            _check_int("workers", self.workers, 1)
+        if self.season_steps % self.envs_per_seed:
+            _fail(
+                "season_steps",
+                self.season_steps,
+                f"a multiple of envs_per_seed={self.envs_per_seed}",
+            )
+        _check_choice("seed_path", self.seed_path, SEED_PATHS)
+        _check_choice("update_loop", self.update_loop, UPDATE_LOOPS)
+        expected = AGENT_CONFIGS[self.algo]
+        if type(self.agent) is not expected:
+            _fail(
+                "agent", type(self.agent).__name__, f"a {expected.__name__} for algo={self.algo!r}"
+            )
+        steps = getattr(self.agent, "season_steps", self.season_steps)
+        if steps != self.season_steps:
+            _fail("agent.season_steps", steps, f"season_steps={self.season_steps}")
+
+
+def default_agent(algo: str, preset: str = "code") -> AgentConfig:
+    """The algorithm's agent config with the original code's or the paper table's values."""
+    _check_choice("algo", algo, ALGOS)
+    if preset not in PRESETS:
+        raise ValueError(f"preset={preset!r} is not allowed; allowed: one of {PRESETS}")
+    cls = AGENT_CONFIGS[algo]
+    return cls.paper_table() if preset == "paper-table" else cls()
+
+
+def _type_name(annotation: Any) -> str:
+    if isinstance(annotation, type):
+        return annotation.__name__
+    return str(annotation).replace("typing.", "")
+
+
+def _fail_type(key: str, annotation: Any, value: Any) -> NoReturn:
+    raise ValueError(f"{key}: expected {_type_name(annotation)}, got {value!r}")
+
+
+def coerce_value(key: str, annotation: Any, value: Any) -> Any:
+    """``value`` converted to the field type ``annotation``, or ValueError naming ``key``.
+
+    Accepts exact types only (no bool for int, no int for bool, lists for tuples), plus an
+    int or a numeric string for a float: PyYAML reads ``1e-3`` (no dot) as a string.
+    """
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if origin is types.UnionType or origin is typing.Union:
+        # Only ``X | None`` occurs among the config fields.
+        (inner,) = [a for a in args if a is not type(None)]
+        if value is None and type(None) in args:
+            return None
+        return coerce_value(key, inner, value)
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            _fail_type(key, annotation, value)
+        return tuple(coerce_value(f"{key}[{i}]", args[0], v) for i, v in enumerate(value))
+    if annotation is float:
+        return _coerce_float(key, value)
+    if annotation in (int, bool, str) and type(value) is annotation:
+        return value
+    _fail_type(key, annotation, value)
+
+
+def _coerce_float(key: str, value: Any) -> float:
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            pass
+    _fail_type(key, float, value)
+
+
+def apply_overrides(config: Any, overrides: Mapping[str, Any], prefix: str = "RunConfig") -> Any:
+    """``config`` (a frozen dataclass) with the nested ``overrides`` applied, one
+    ``dataclasses.replace`` per dataclass level so its ``__post_init__`` validates.
+
+    Raises:
+        ValueError: an unknown key (naming it and the allowed ones), a wrong type, or a value
+            the config's own validation rejects.
+    """
+    if not isinstance(overrides, Mapping):
+        raise ValueError(f"{prefix}: expected a mapping of field names, got {overrides!r}")
+    hints = typing.get_type_hints(type(config))
+    changes = {}
+    # Scalars first, so a bad top-level value is named before a nested config trips on it.
+    nested_last = sorted(overrides.items(), key=lambda item: isinstance(item[1], Mapping))
+    for name, value in nested_last:
+        key = f"{prefix}.{name}"
+        if name not in hints:
+            raise ValueError(f"unknown key {key!r}; allowed: {', '.join(hints)}")
+        current = getattr(config, name)
+        if dataclasses.is_dataclass(current):
+            changes[name] = apply_overrides(current, value, key)
+        else:
+            changes[name] = coerce_value(key, hints[name], value)
+    return dataclasses.replace(config, **changes)
+
+
+def merge_overrides(*layers: Mapping[str, Any]) -> dict[str, Any]:
+    """Deep merge of nested dicts; later layers win, mappings merge key by key."""
+    merged: dict[str, Any] = {}
+    for layer in layers:
+        for name, value in layer.items():
+            if isinstance(value, Mapping) and isinstance(merged.get(name), Mapping):
+                merged[name] = merge_overrides(merged[name], value)
+            else:
+                merged[name] = dict(value) if isinstance(value, Mapping) else value
+    return merged
+
+
+def load_override_file(path: str | Path) -> dict[str, Any]:
+    """The nested overrides in a ``.yaml``/``.yml`` (safe_load) or ``.toml`` file.
+
+    Raises:
+        ValueError: unknown suffix, unreadable file, malformed content or a non-mapping top.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".yaml", ".yml", ".toml"):
+        raise ValueError(
+            f"config file {str(path)!r}: suffix {suffix!r}; allowed: .yaml, .yml, .toml"
+        )
+    try:
+        text = path.read_text()
+        data = tomllib.loads(text) if suffix == ".toml" else yaml.safe_load(text)
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, tomllib.TOMLDecodeError) as error:
+        raise ValueError(f"config file {str(path)!r} could not be read: {error}") from error
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ValueError(f"config file {str(path)!r}: expected a mapping at the top, got {data!r}")
+    return data
+
+
+def parse_set_override(text: str) -> dict[str, Any]:
+    """``'agent.network.attention=luong'`` -> ``{'agent': {'network': {'attention': 'luong'}}}``.
+
+    The value is read as a YAML scalar or flow list (``3``, ``1.0e-3``, ``true``, ``[16, 32]``).
+    """
+    key, sep, raw = text.partition("=")
+    parts = key.strip().split(".")
+    if not sep or not all(parts):
+        raise ValueError(f"--set {text!r}: expected key.path=value, e.g. agent.gamma=0.99")
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError as error:
+        raise ValueError(f"--set {text!r}: the value is not valid YAML: {error}") from error
+    nested: dict[str, Any] = {parts[-1]: value}
+    for part in reversed(parts[:-1]):
+        nested = {part: nested}
+    return nested
+
+
+def option_overrides(options: Mapping[str, Any]) -> dict[str, Any]:
+    """The nested overrides of the flat CLI options that are given (not None)."""
+    given = {name: options[name] for name in RUN_OPTIONS if options.get(name) is not None}
+    network = {
+        field: options[name]
+        for name, field in NETWORK_OPTIONS.items()
+        # An absent --lstm (store_true) reads False or None; both mean "not given".
+        if options.get(name) is not None and options.get(name) is not False
+    }
+    return {**given, "agent": {"network": network}} if network else given
+
+
+def requested_overrides(options: Mapping[str, Any]) -> dict[str, Any]:
+    """CLI options, then the ``config`` file, then each ``set`` string, merged in that order.
+
+    A string ``env`` alias (``kuka``, ``racecar``, ...) is replaced by its env id.
+    """
+    layers = [option_overrides(options)]
+    if options.get("config") is not None:
+        layers.append(load_override_file(options["config"]))
+    layers.extend(parse_set_override(text) for text in options.get("set") or ())
+    merged = merge_overrides(*layers)
+    env = merged.get("env")
+    if isinstance(env, str):
+        merged["env"] = ENV_ALIASES.get(env, env)
+    return merged
+
+
+def implied_overrides(algo: str, her: Any, season_steps: Any) -> dict[str, Any]:
+    """Agent settings that follow from run choices (lowest priority): HER -> the networks see
+    the goal; PPO/IPG's update splits ``season_steps`` per seed, as the run collects."""
+    agent: dict[str, Any] = {}
+    if her in HER_MODES and her != "none" and algo != "ppo":
+        agent["network"] = {"goal_conditioned": True}
+    if algo in ("ppo", "ipg"):
+        agent["season_steps"] = season_steps
+    return {"agent": agent}
+
+
+def build_run_config(options: Mapping[str, Any]) -> RunConfig:
+    """The RunConfig from flat CLI options (keys as ``argparse`` dests; None = not given).
+
+    Keys: ``preset`` ('code' | 'paper-table'), ``config`` (a file path), ``set`` (a list of
+    ``key=value`` strings), the network options of ``NETWORK_OPTIONS`` and the RunConfig fields
+    of ``RUN_OPTIONS``. See the module docstring for the order.
+    """
+    requested = requested_overrides(options)
+    algo = coerce_value("RunConfig.algo", str, requested.get("algo", RunConfig.algo))
+    her = requested.get("her", RunConfig.her)
+    steps = requested.get("season_steps", RunConfig.season_steps)
+    base = RunConfig(algo=algo, agent=default_agent(algo, options.get("preset") or "code"))
+    return apply_overrides(base, merge_overrides(implied_overrides(algo, her, steps), requested))
+
+
+def _to_json(value: Any) -> Any:
+    if dataclasses.is_dataclass(value):
+        return {f.name: _to_json(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    return list(value) if isinstance(value, tuple) else value
+
+
+def config_to_dict(config: RunConfig) -> dict[str, Any]:
+    """JSON-able nested dict of every field, with ``format`` and the agent's ``class`` name."""
+    data = _to_json(config)
+    data["agent"] = {"class": type(config.agent).__name__, **data["agent"]}
+    return {"format": CONFIG_FORMAT, **data}
+
+
+def config_from_dict(data: Mapping[str, Any]) -> RunConfig:
+    """Inverse of :func:`config_to_dict` (exact round trip); missing fields take defaults.
+
+    Raises:
+        ValueError: not a jaxvis run config, an unknown agent class, or a bad field.
+    """
+    if not isinstance(data, Mapping) or data.get("format") != CONFIG_FORMAT:
+        raise ValueError(f"not a jaxvis run config (expected format {CONFIG_FORMAT!r})")
+    fields = {k: v for k, v in data.items() if k != "format"}
+    agent = dict(fields.pop("agent", {}))
+    classes = {cls.__name__: (algo, cls) for algo, cls in AGENT_CONFIGS.items()}
+    name = agent.pop("class", None)
+    if name not in classes:
+        raise ValueError(f"RunConfig.agent.class={name!r} is not allowed; allowed: {list(classes)}")
+    algo, cls = classes[name]
+    base = RunConfig(algo=algo, agent=cls())
+    return apply_overrides(base, {**fields, "agent": agent})
+
+
+def write_config(config: RunConfig, run_dir: str | Path) -> Path:
+    """Writes ``run_dir/config.json`` (creating ``run_dir``) and returns its path."""
+    path = Path(run_dir) / CONFIG_FILENAME
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(config_to_dict(config), indent=2) + "\n")
+    return path
+
+
+def read_config(run_dir: str | Path) -> RunConfig:
+    """The RunConfig in ``run_dir/config.json``.
+
+    Raises:
+        ValueError: a missing, unreadable or foreign config.json, or a bad field.
+    """
+    path = Path(run_dir) / CONFIG_FILENAME
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ValueError(f"{str(path)!r} could not be read: {error}") from error
+    try:
+        return config_from_dict(data)
+    except ValueError as error:
+        raise ValueError(f"{str(path)!r}: {error}") from error

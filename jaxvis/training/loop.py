@@ -1,0 +1,328 @@
+"""The season loop (SPEC §6): collect, update, validate, log, checkpoint; exact resume.
+
+One season per seed is ``season_steps`` env steps split over the seed's ``E`` envs. After the
+update comes validation on separate evaluation envs with the deterministic policy. A
+checkpoint after season ``k`` holds every seed's agent state, optimiser states, replay buffer
+and keys, plus the host counters; the envs are reset at each season start from seeds derived
+from the season (``jaxvis.training.collect``), so ``--resume`` continues exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxvis.agents import make_ipg, make_ppo, make_sac
+from jaxvis.checkpoint import Checkpointer
+from jaxvis.envs.vector import make_vector_env
+from jaxvis.envs.wrappers import FrameStack
+from jaxvis.logging import ConsoleProgress, MetricsCSV, TensorBoardWriter
+from jaxvis.replay.her import parse_her, success_init
+from jaxvis.training.collect import Collector, EpisodeStats, act_and_split
+from jaxvis.training.config import RunConfig
+from jaxvis.training.evaluation import deterministic_act, evaluate
+from jaxvis.training.learners import LEARNERS, LearnerState, TrainingDiverged
+from jaxvis.training.seeds import over_seeds
+from jaxvis.types import Transition
+
+MAKERS = {"sac": make_sac, "ppo": make_ppo, "ipg": make_ipg}
+BASE_COLUMNS = (
+    "seed",
+    "season",
+    "env_steps",
+    "episodes",
+    "season_score",
+    "mean_season_score",
+    "val_score",
+    "mean_val_score",
+    "mean_episode_length",
+    "val_episode_length",
+)
+LOSS_COLUMNS = {
+    "ppo": (
+        "actor/loss",
+        "actor/approx_kl",
+        "actor/clip_fraction",
+        "actor/entropy",
+        "baseline/loss",
+    ),
+    "ipg": (
+        "actor/loss",
+        "actor/q_mu",
+        "actor/approx_kl",
+        "actor/clip_fraction",
+        "actor/entropy",
+        "baseline/loss",
+        "critic/loss",
+    ),
+    "sac": ("critic/loss", "critic/q_mean", "actor/loss", "actor/entropy", "alpha/loss", "alpha"),
+}
+TAIL_COLUMNS = ("steps_per_s", "wall_time")
+EVAL_SEED_OFFSET = 10_000_000  # evaluation env seeds never overlap the training envs'
+
+
+class Interrupted(Exception):
+    """SIGINT/SIGTERM arrived; raised at the next env step."""
+
+
+def metric_columns(algo: str) -> tuple[str, ...]:
+    return (*BASE_COLUMNS, *LOSS_COLUMNS[algo], *TAIL_COLUMNS)
+
+
+def make_env(config: RunConfig, evaluation: bool = False):
+    """The ``S * E`` sub-envs (frame-stacked when the network stacks)."""
+    stack = config.agent.network.frame_stack
+    wrappers = (functools.partial(FrameStack, num_stack=stack),) if stack > 1 else ()
+    return make_vector_env(
+        config.env, config.seeds, config.envs_per_seed, workers=config.workers, wrappers=wrappers
+    )
+
+
+def new_counters(num_seeds: int) -> dict[str, Any]:
+    zeros = [0] * num_seeds
+    return {
+        "season": 0,
+        "env_steps": zeros,
+        "episodes": zeros,
+        "sac_updates": zeros,
+        "score_sum": [0.0] * num_seeds,
+        "val_sum": [0.0] * num_seeds,
+        "wall_time": 0.0,
+    }
+
+
+@dataclasses.dataclass
+class Trainer:
+    """Owns the envs, the agent, the learner state and the writers of one run directory."""
+
+    config: RunConfig
+    run_dir: Path
+
+    def __post_init__(self) -> None:
+        cfg = self.config
+        self.env, self.eval_env = make_env(cfg), make_env(cfg, evaluation=True)
+        self.her = parse_her(cfg.her)
+        obs_space = agent_obs_space(self.env.single_observation_space, self.her is not None)
+        self.agent = MAKERS[cfg.algo](cfg.agent, obs_space, self.env.single_action_space)
+        self.learner = LEARNERS[cfg.algo](self.agent, cfg.seed_path, cfg.update_loop, self.her)
+        act = over_seeds(functools.partial(act_and_split, self.agent), cfg.seed_path)
+        self.collector = Collector(self.env, act, cfg.seeds, goals=self.her is not None)
+        self.eval_act = over_seeds(functools.partial(deterministic_act, self.agent), cfg.seed_path)
+        self.checkpoints = Checkpointer(self.run_dir / "checkpoints")
+        self.counters = new_counters(cfg.seeds)
+        self.stop_signal: int | None = None
+
+    def initial_state(self) -> LearnerState:
+        cfg = self.config
+        keys = jax.random.split(jax.random.key(cfg.seed), 2 * cfg.seeds)
+        agent = over_seeds(self.agent.init, cfg.seed_path)(keys[: cfg.seeds])
+        example = _example_transition(self.env)
+        buffer = jax.vmap(lambda _: self.learner.init_buffer(example, cfg.envs_per_seed))(
+            np.arange(cfg.seeds)
+        )
+        success = {}
+        if self.her is not None:
+            store = success_init(example.obs.shape, self.her.success_capacity)
+            success = jax.tree.map(lambda x: jnp.stack([x] * cfg.seeds), store)
+        return LearnerState(agent=agent, buffer=buffer, success=success, key=keys[cfg.seeds :])
+
+    def restore(self) -> LearnerState:
+        """The latest complete checkpoint (falling back past a corrupt one)."""
+        target = jax.eval_shape(self.initial_state)
+        _, state, meta = self.checkpoints.restore(target)
+        self.counters = meta["counters"]
+        return state
+
+    def run(self, state: LearnerState, progress: ConsoleProgress) -> LearnerState:
+        """Seasons from ``counters['season']`` to ``config.seasons``; checkpoints as it goes."""
+        csv = MetricsCSV(self.run_dir / "metrics.csv", metric_columns(self.config.algo))
+        csv.truncate_after(self.counters["season"] - 1)
+        tb = TensorBoardWriter(self.run_dir / "tensorboard", purge_step=self.counters["season"])
+        saved = self.counters["season"]
+        try:
+            while self.counters["season"] < self.config.seasons:
+                state, row = self.season(state, progress)
+                csv.write_season(self.counters["season"] - 1, row)
+                tb.write_season(self.counters["season"] - 1, row)
+                if self._checkpoint_due():
+                    self.save(state)
+                    saved = self.counters["season"]
+        except Interrupted:
+            if saved < self.counters["season"]:
+                self.save(state)
+            raise
+        finally:
+            self.checkpoints.wait()
+            csv.close()
+            tb.close()
+        return state
+
+    def _checkpoint_due(self) -> bool:
+        season = self.counters["season"]
+        return season % self.config.checkpoint_every == 0 or season == self.config.seasons
+
+    def save(self, state: LearnerState) -> None:
+        self.checkpoints.save(self.counters["season"], state, {"counters": self.counters})
+        self.checkpoints.wait()
+
+    def season(self, state: LearnerState, progress: ConsoleProgress):
+        """One season; returns the new state and the per-seed metrics row ``{name: [S]}``."""
+        cfg, counters = self.config, self.counters
+        season, start = counters["season"], time.perf_counter()
+        holder = {"state": state}
+        hook = functools.partial(self._on_step, holder, progress)
+        steps = cfg.season_steps // cfg.envs_per_seed
+        seed = cfg.seed + season * self.env.num_envs
+        rows, keys, stats = self.collector.collect(state.agent, _act_keys(state), steps, seed, hook)
+        state, losses = self.learner.season_update(holder["state"], rows, counters)
+        train_time = time.perf_counter() - start
+        val_seed = cfg.seed + EVAL_SEED_OFFSET + season * self.eval_env.num_envs
+        goals = self.her is not None
+        val, val_len = evaluate(
+            self.eval_env, self.eval_act, state.agent, cfg.seeds, cfg.eval_episodes, val_seed, goals
+        )
+        row = self._book(stats, losses, val, val_len, steps, train_time, start)
+        progress.update(
+            season + 1,
+            int(np.sum(counters["env_steps"])),
+            {"score": row["season_score"], "val": val},
+            force=True,
+        )
+        return state, row
+
+    def _on_step(
+        self, holder: dict, progress: ConsoleProgress, rows: list[Transition], stats: EpisodeStats
+    ) -> Any:
+        if self.stop_signal is not None:
+            raise Interrupted(self.stop_signal)
+        if getattr(self.learner, "updates_during_season", False):
+            self.counters["episodes_now"] = list(np.add(self.counters["episodes"], stats.count()))
+            holder["state"] = self.learner.on_step(holder["state"], rows, self.counters)
+        done = len(rows) * self.config.envs_per_seed
+        progress.update(
+            self.counters["season"] + 1,
+            int(np.sum(self.counters["env_steps"])) + done * self.config.seeds,
+            {},
+        )
+        return holder["state"].agent
+
+    def _book(self, stats, losses, val, val_len, steps, train_time, start) -> dict[str, Any]:
+        """Updates the counters and returns the season's metric row ``{name: [S]}``."""
+        c, cfg = self.counters, self.config
+        score = np.array([np.mean(r) if r else math.nan for r in stats.returns])
+        lengths = np.array([np.mean(n) if n else math.nan for n in stats.lengths])
+        c["season"] += 1
+        c["env_steps"] = list(np.add(c["env_steps"], steps * cfg.envs_per_seed).tolist())
+        c["episodes"] = list(np.add(c["episodes"], stats.count()).tolist())
+        c["score_sum"] = list(np.add(c["score_sum"], np.nan_to_num(score)).tolist())
+        c["val_sum"] = list(np.add(c["val_sum"], val).tolist())
+        c["wall_time"] += time.perf_counter() - start
+        c.pop("episodes_now", None)
+        losses = {("alpha" if k == "alpha/value" else k): v for k, v in losses.items()}
+        return {
+            "env_steps": np.array(c["env_steps"]),
+            "episodes": np.array(c["episodes"]),
+            "season_score": score,
+            "mean_season_score": np.array(c["score_sum"]) / c["season"],
+            "val_score": val,
+            "mean_val_score": np.array(c["val_sum"]) / c["season"],
+            "mean_episode_length": lengths,
+            "val_episode_length": val_len,
+            **{k: np.asarray(losses[k]) for k in LOSS_COLUMNS[cfg.algo] if k in losses},
+            "steps_per_s": np.full(cfg.seeds, steps * self.env.num_envs / train_time),
+            "wall_time": np.full(cfg.seeds, c["wall_time"]),
+        }
+
+    def close(self) -> None:
+        self.checkpoints.close()
+        self.env.close()
+        self.eval_env.close()
+
+
+def agent_obs_space(space: gymnasium.spaces.Box, goals: bool) -> gymnasium.spaces.Box:
+    """The env's observation space, or (state, goal) pairs of it for HER."""
+    if not goals:
+        return space
+    return gymnasium.spaces.Box(0, 255, (2, *space.shape), space.dtype)
+
+
+def _act_keys(state: LearnerState) -> jax.Array:
+    """Acting keys ``[S]``, folded from the learner keys so acting and updates never share."""
+    return jax.vmap(lambda k: jax.random.fold_in(k, 1))(state.key)
+
+
+def _example_transition(env) -> Transition:
+    """One zero transition of the env's spaces (shapes and dtypes for the buffers)."""
+    obs = np.zeros(env.single_observation_space.shape, env.single_observation_space.dtype)
+    action = np.zeros(env.single_action_space.shape, np.float32)
+    return Transition(obs, action, np.float32(0), obs, np.bool_(False), np.bool_(False))
+
+
+def install_signal_handlers(trainer: Trainer) -> None:
+    """SIGINT/SIGTERM ask the trainer to save and stop at the next env step."""
+
+    def request_stop(signum: int, _frame: Any) -> None:
+        trainer.stop_signal = signum
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
+
+
+def summary(run_dir: Path, config: RunConfig) -> str:
+    """The final console summary: last season's scores per seed and their mean."""
+    import csv
+
+    with open(run_dir / "metrics.csv", newline="") as handle:
+        rows = [r for r in csv.DictReader(handle) if int(r["season"]) == config.seasons - 1]
+    if not rows:
+        return f"no complete season in {run_dir}"
+    val = np.array([float(r["val_score"]) for r in rows])
+    score = np.array([float(r["season_score"]) for r in rows])
+    return (
+        f"finished {config.seasons} seasons x {config.seeds} seeds of {config.algo} "
+        f"(her {config.her}) on {config.env}: season score {np.nanmean(score):.3f} "
+        f"(per seed {np.round(score, 3).tolist()}), validation {np.mean(val):.3f} "
+        f"(per seed {np.round(val, 3).tolist()}); metrics in {run_dir / 'metrics.csv'}"
+    )
+
+
+def run_training(config: RunConfig, run_dir: Path, resume: bool) -> int:
+    """Trains (or resumes) the run in ``run_dir``; returns the process exit status:
+    0 done, 1 diverged, 128 + signal number when SIGINT/SIGTERM stopped it (after a save)."""
+    from jaxvis.training.config import write_config
+
+    if not resume:
+        write_config(config, run_dir)
+    trainer = Trainer(config, run_dir)
+    install_signal_handlers(trainer)
+    progress = ConsoleProgress(config.seasons)
+    try:
+        has_checkpoint = resume and trainer.checkpoints.latest_step() is not None
+        state = trainer.restore() if has_checkpoint else trainer.initial_state()
+        trainer.run(state, progress)
+    except Interrupted as stop:
+        progress.close()
+        print(
+            f"stopped by signal {stop.args[0]} after season {trainer.counters['season']}; "
+            f"continue with: python experiments/run.py --resume {run_dir}"
+        )
+        return 128 + int(stop.args[0])
+    except TrainingDiverged as error:
+        progress.close()
+        print(f"run.py: error: {error}")
+        return 1
+    finally:
+        trainer.close()
+    progress.close()
+    print(summary(run_dir, config))
+    return 0

@@ -1,0 +1,219 @@
+"""Metric writers: CSV rows per seed, truncate-on-resume, TensorBoard files, progress line."""
+
+import csv
+import io
+
+import numpy as np
+import pytest
+
+from jaxvis.logging import (
+    ConsoleProgress,
+    MetricsCSV,
+    TensorBoardWriter,
+    format_progress,
+    per_seed_rows,
+)
+
+COLUMNS = ("seed", "season", "env_steps", "season_score")
+
+
+def read_rows(path):
+    with path.open(newline="") as file:
+        return list(csv.DictReader(file))
+
+
+def season_metrics(season: int) -> dict:
+    """Two seeds; values worked out so each (seed, season) row is unique."""
+    return {
+        "env_steps": np.array([1024 * season, 1024 * season], np.int32),
+        "season_score": np.array([season / 10, season / 10 + 0.5], np.float32),
+    }
+
+
+def test_per_seed_rows_splits_the_seed_axis_and_repeats_scalars():
+    rows = per_seed_rows(3, {"loss": np.array([0.5, 1.5]), "steps_per_s": 100.0})
+    assert rows == [
+        {"seed": 0, "season": 3, "loss": 0.5, "steps_per_s": 100.0},
+        {"seed": 1, "season": 3, "loss": 1.5, "steps_per_s": 100.0},
+    ]
+    assert all(type(row["loss"]) is float for row in rows)  # plain Python, not numpy
+    with pytest.raises(ValueError, match="one S"):
+        per_seed_rows(1, {"a": np.zeros(2), "b": np.zeros(3)})
+
+
+def test_csv_writes_a_header_and_one_flushed_row_per_seed(tmp_path):
+    path = tmp_path / "metrics.csv"
+    writer = MetricsCSV(path, COLUMNS)
+    writer.write_season(1, season_metrics(1))
+    # Readable before close: each row is flushed.
+    rows = read_rows(path)
+    assert [(r["seed"], r["season"], r["env_steps"]) for r in rows] == [
+        ("0", "1", "1024"),
+        ("1", "1", "1024"),
+    ]
+    # float32 0.1 -> Python float repr, which parses back to the same value.
+    assert np.float32(float(rows[0]["season_score"])) == np.float32(0.1)
+    writer.close()
+
+
+def test_csv_rejects_rows_with_missing_or_unknown_columns(tmp_path):
+    writer = MetricsCSV(tmp_path / "m.csv", COLUMNS)
+    with pytest.raises(ValueError, match=r"missing \['season_score'\], unknown \['loss'\]"):
+        writer.write_row({"seed": 0, "season": 1, "env_steps": 5, "loss": 1.0})
+    writer.close()
+
+
+def test_reopening_appends_and_checks_the_header(tmp_path):
+    path = tmp_path / "metrics.csv"
+    first = MetricsCSV(path, COLUMNS)
+    first.write_season(1, season_metrics(1))
+    first.close()
+    second = MetricsCSV(path, COLUMNS)
+    second.write_season(2, season_metrics(2))
+    second.close()
+    assert [r["season"] for r in read_rows(path)] == ["1", "1", "2", "2"]
+    with pytest.raises(ValueError, match="has columns"):
+        MetricsCSV(path, ("seed", "season"))
+
+
+def test_truncate_after_keeps_rows_up_to_the_checkpoint_season(tmp_path):
+    path = tmp_path / "metrics.csv"
+    writer = MetricsCSV(path, COLUMNS)
+    for season in (1, 2, 3):
+        writer.write_season(season, season_metrics(season))
+    writer.close()
+    # A resumed run: the checkpoint is from season 2, so season 3 is written again.
+    resumed = MetricsCSV(path, COLUMNS)
+    assert resumed.truncate_after(2) == 4
+    resumed.write_season(3, season_metrics(3))
+    resumed.write_season(4, season_metrics(4))
+    resumed.close()
+    seasons_seeds = [(r["season"], r["seed"]) for r in read_rows(path)]
+    assert seasons_seeds == [(str(s), str(i)) for s in (1, 2, 3, 4) for i in (0, 1)]
+
+
+def test_resumed_file_equals_an_uninterrupted_one(tmp_path):
+    straight = MetricsCSV(tmp_path / "straight.csv", COLUMNS)
+    for season in (1, 2, 3):
+        straight.write_season(season, season_metrics(season))
+    straight.close()
+    interrupted = MetricsCSV(tmp_path / "resumed.csv", COLUMNS)
+    for season in (1, 2, 3):
+        interrupted.write_season(season, season_metrics(season))
+    # Killed mid-row during season 4: a partial last line without its newline.
+    interrupted.close()
+    with (tmp_path / "resumed.csv").open("a") as file:
+        file.write("0,4,40")
+    resumed = MetricsCSV(tmp_path / "resumed.csv", COLUMNS)
+    assert resumed.truncate_after(3) == 6
+    resumed.close()
+    assert (tmp_path / "resumed.csv").read_text() == (tmp_path / "straight.csv").read_text()
+
+
+def test_truncate_after_zero_keeps_only_the_header(tmp_path):
+    writer = MetricsCSV(tmp_path / "m.csv", COLUMNS)
+    writer.write_season(1, season_metrics(1))
+    assert writer.truncate_after(0) == 0
+    writer.close()
+    assert (tmp_path / "m.csv").read_text() == ",".join(COLUMNS) + "\n"
+
+
+def test_tensorboard_writes_one_event_dir_per_seed(tmp_path):
+    writer = TensorBoardWriter(tmp_path / "tb")
+    writer.write_season(1, {"season_score": np.array([0.25, 0.75]), "critic/loss": 2.0})
+    writer.write_season(2, {"season_score": np.array([0.5, 1.0]), "critic/loss": 1.0})
+    writer.close()
+    for seed, expected in ((0, [0.25, 0.5]), (1, [0.75, 1.0])):
+        files = list((tmp_path / "tb" / f"seed_{seed}").glob("events.out.tfevents.*"))
+        assert len(files) == 1 and files[0].stat().st_size > 0
+        scalars = read_event_scalars(files[0])
+        assert scalars["season_score"] == [(1, expected[0]), (2, expected[1])]
+        assert scalars["critic/loss"] == [(1, 2.0), (2, 1.0)]
+
+
+def test_tensorboard_resume_marks_the_purge_step(tmp_path):
+    writer = TensorBoardWriter(tmp_path / "tb", purge_step=3)
+    writer.write_season(3, {"season_score": np.array([0.5])})
+    writer.close()
+    (path,) = (tmp_path / "tb" / "seed_0").glob("events.out.tfevents.*")
+    # TensorBoard hides the earlier events at steps >= 3 when it sees this START log.
+    assert (3, "START") in read_session_logs(path)
+
+
+def read_session_logs(path) -> list[tuple[int, str]]:
+    from tensorboardX.proto import event_pb2
+
+    return [
+        (event.step, event_pb2.SessionLog.SessionStatus.Name(event.session_log.status))
+        for event in map(event_pb2.Event.FromString, read_records(path))
+        if event.HasField("session_log")
+    ]
+
+
+def read_records(path) -> list[bytes]:
+    """The payloads of a TFRecord file: uint64 length, uint32 crc, payload, uint32 crc."""
+    data, offset, records = path.read_bytes(), 0, []
+    while offset < len(data):
+        length = int.from_bytes(data[offset : offset + 8], "little")
+        records.append(data[offset + 12 : offset + 12 + length])
+        offset += 16 + length
+    return records
+
+
+def read_event_scalars(path) -> dict[str, list[tuple[int, float]]]:
+    """Tag -> [(step, value)] of an event file, read with tensorboardX's own protobufs."""
+    from tensorboardX.proto import event_pb2
+
+    scalars: dict[str, list[tuple[int, float]]] = {}
+    for event in map(event_pb2.Event.FromString, read_records(path)):
+        for value in event.summary.value:
+            scalars.setdefault(value.tag, []).append((event.step, value.simple_value))
+    return scalars
+
+
+def test_format_progress():
+    line = format_progress(3, 35, 6144, 412.4, {"score": [0.1, 0.35], "val": [float("nan")]})
+    assert line == "season 3/35 | 6,144 steps | 412 steps/s | score 0.10 0.35 | val nan"
+
+
+class FakeClock:
+    def __init__(self):
+        self.now = 100.0
+
+    def __call__(self):
+        return self.now
+
+
+def test_progress_on_a_pipe_prints_plain_lines_every_interval():
+    stream, clock = io.StringIO(), FakeClock()
+    progress = ConsoleProgress(35, stream=stream, interval_s=10.0, clock=clock)
+    progress.update(1, 0)  # first call always shows (rate 0)
+    clock.now = 105.0
+    progress.update(1, 500)  # 5 s < 10 s: throttled
+    clock.now = 110.0
+    progress.update(1, 1000, {"score": [0.5]})  # 1000 steps in 10 s
+    progress.update(2, 1024, force=True)  # season ends: always shown
+    progress.close()
+    assert stream.getvalue().splitlines() == [
+        "season 1/35 | 0 steps | 0 steps/s",
+        "season 1/35 | 1,000 steps | 100 steps/s | score 0.50",
+        "season 2/35 | 1,024 steps | 102 steps/s",
+    ]
+
+
+class FakeTTY(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_on_a_tty_redraws_one_line_in_place():
+    stream, clock = FakeTTY(), FakeClock()
+    progress = ConsoleProgress(5, stream=stream, clock=clock)
+    progress.update(1, 0, {"score": [0.25, 0.5]})
+    clock.now = 101.0
+    progress.update(2, 200)
+    progress.close()
+    first = "season 1/5 | 0 steps | 0 steps/s | score 0.25 0.50"
+    second = "season 2/5 | 200 steps | 200 steps/s"
+    # The shorter second line is padded to wipe the first; close ends the line.
+    assert stream.getvalue() == "\r" + first + "\r" + second.ljust(len(first)) + "\n"

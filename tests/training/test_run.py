@@ -1,0 +1,124 @@
+"""``experiments/run.py`` end to end on the cheap ImageReach task with tiny sizes: every
+algorithm with and without HER and with other feature nets, the metrics file, exact resume
+after SIGKILL, and SIGTERM saving a checkpoint."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from jaxvis.training.cli import main_exit_code
+from jaxvis.training.loop import metric_columns, run_training
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = ["--env", "reach", "--season-steps", "32", "--eval-episodes", "2", "--workers", "1",
+        "--set", "agent.network.conv_filters=[4, 4, 4]",
+        "--set", "agent.network.torso_hidden=[16, 16, 16]"]  # fmt: skip
+ALGO_SETS = {
+    "ppo": ["--set", "agent.num_epochs=2", "--set", "agent.num_minibatches=2"],
+    "ipg": ["--set", "agent.num_epochs=2", "--set", "agent.num_minibatches=2",
+            "--set", "agent.replay_batch_size=16"],
+    "sac": ["--set", "agent.batch_size=16", "--set", "agent.warmup_steps=16",
+            "--set", "agent.episodes_per_update=1", "--set", "agent.gradient_steps=2"],
+}  # fmt: skip
+VOLATILE = {"steps_per_s", "wall_time"}  # timings differ between runs
+
+
+def train(config, paths) -> int:
+    return run_training(config, paths.out, paths.resume)
+
+
+def run(args: list[str]) -> int:
+    return main_exit_code(train, args)
+
+
+def read_metrics(run_dir: Path) -> list[dict[str, str]]:
+    with open(run_dir / "metrics.csv", newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def tiny_args(algo: str, out: Path, seasons: int, *extra: str) -> list[str]:
+    return ["--algo", algo, *TINY, *ALGO_SETS[algo], "--seasons", str(seasons),
+            "--out", str(out), *extra]  # fmt: skip
+
+
+SMOKE = [
+    ("ppo", []),
+    ("ipg", []),
+    ("sac", []),
+    ("ipg", ["--her", "future"]),
+    ("ipg", ["--her", "final-F", "--attention", "luong", "--arch", "1"]),
+    ("sac", ["--her", "success"]),
+    ("ppo", ["--stack", "3", "--lstm"]),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo, extra", SMOKE, ids=[" ".join([a, *e]) for a, e in SMOKE])
+def test_cli_trains_two_seeds_and_writes_finite_metrics(tmp_path, algo, extra):
+    out = tmp_path / "run"
+    assert run(tiny_args(algo, out, 2, "--seeds", "2", *extra)) == 0
+    rows = read_metrics(out)
+    assert [(r["seed"], r["season"]) for r in rows] == [("0", "0"), ("1", "0"), ("0", "1"),
+                                                        ("1", "1")]  # fmt: skip
+    assert tuple(rows[0]) == metric_columns(algo)
+    for row in rows:
+        for name, value in row.items():
+            assert value != "" and math.isfinite(float(value)), (name, value)
+    assert (out / "config.json").is_file() and any((out / "tensorboard").iterdir())
+
+
+def _child(args: list[str]) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.Popen([sys.executable, str(ROOT / "experiments" / "run.py"), *args],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)  # fmt: skip
+
+
+def _wait_for_checkpoint(child: subprocess.Popen, run_dir: Path, step: int) -> None:
+    marker = run_dir / "checkpoints" / str(step)
+    deadline = time.monotonic() + 300
+    while not (marker / "jaxvis_manifest.json").exists():
+        assert child.poll() is None, child.stdout.read().decode()
+        assert time.monotonic() < deadline, "no checkpoint within 300 s"
+        time.sleep(0.2)
+
+
+def _comparable(rows: list[dict[str, str]]) -> list[dict[str, str]]:
+    return [{k: v for k, v in r.items() if k not in VOLATILE} for r in rows]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["ipg", "sac"])
+def test_resume_after_sigkill_gives_the_uninterrupted_metrics(tmp_path, algo):
+    """Kill -9 after the first checkpoint, resume, and get exactly the uninterrupted run's
+    rows (seasons after the checkpoint are rewritten, none lost or duplicated)."""
+    whole, killed = tmp_path / "whole", tmp_path / "killed"
+    assert run(tiny_args(algo, whole, 3, "--her", "future")) == 0
+    child = _child(tiny_args(algo, killed, 3, "--her", "future"))
+    _wait_for_checkpoint(child, killed, 1)
+    child.send_signal(signal.SIGKILL)
+    child.communicate()
+    assert run(["--resume", str(killed)]) == 0
+    assert _comparable(read_metrics(killed)) == _comparable(read_metrics(whole))
+
+
+@pytest.mark.slow
+def test_sigterm_saves_a_checkpoint_and_exits_cleanly(tmp_path):
+    out = tmp_path / "run"
+    child = _child(tiny_args("ppo", out, 50, "--season-steps", "256"))
+    _wait_for_checkpoint(child, out, 1)
+    child.send_signal(signal.SIGTERM)
+    output = child.communicate(timeout=300)[0].decode()
+    assert child.returncode == 128 + signal.SIGTERM, output
+    assert "--resume" in output and "Traceback" not in output
+    steps = sorted(int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit())
+    seasons = {int(r["season"]) for r in read_metrics(out)}
+    assert steps[-1] == max(seasons) + 1  # the last finished season is checkpointed
