@@ -4,9 +4,11 @@ the sequential path, and 5 separate per-seed calls, side by side in one run.
 One "update" is what the host calls once per schedule tick: SAC's ``update_many`` over
 ``--sac-steps`` replay batches of 128 (the original does 20 gradient steps), and for PPO and
 IPG one season of 1024 steps with ``--epochs`` epochs of 8 minibatches (20 in the SPEC).
-Fewer steps and epochs keep the run short and scale every row of an algorithm alike.
+Fewer steps and epochs keep the run short and scale every row of an algorithm alike. Every
+row goes through ``jaxvis.training.updates.make_update`` with ``--loop`` (default ``auto``:
+the host-driven epoch loop on the CPU, one scanned call elsewhere).
 
-    python benchmarks/update_throughput.py --reps 1     # about 8 min on 2 cores
+    python benchmarks/update_throughput.py --reps 1     # a few minutes on 2 cores
     python benchmarks/update_throughput.py --sac-steps 20 --epochs 20 --reps 3   # full size
 """
 
@@ -22,7 +24,8 @@ import jax
 import numpy as np
 
 from jaxvis.agents import IPGBatch, IPGConfig, PPOConfig, SACConfig, make_ipg, make_ppo, make_sac
-from jaxvis.training.seeds import over_seeds, resolve_seed_path, seed_slice
+from jaxvis.training.seeds import resolve_seed_path
+from jaxvis.training.updates import UPDATE_LOOPS, make_update, resolve_update_loop
 from jaxvis.types import Transition
 
 OBS = gymnasium.spaces.Box(0, 255, (48, 48, 3), np.uint8)
@@ -41,20 +44,15 @@ def transitions(rng: np.random.Generator, lead: tuple[int, ...]) -> Transition:
     )
 
 
-def build(
-    algo: str, epochs: int, sac_steps: int, rng: np.random.Generator
-) -> tuple[Callable, Callable, object]:
-    """(init, update, one seed's batch) for ``algo`` with the default (paper) network."""
+def build(algo: str, epochs: int, sac_steps: int, rng: np.random.Generator):
+    """(agent, one seed's batch) for ``algo`` with the default (paper) network."""
     if algo == "sac":
-        agent = make_sac(SACConfig(), OBS, ACTION)
-        return agent.init, agent.update_many, transitions(rng, (sac_steps, BATCH))
+        return make_sac(SACConfig(), OBS, ACTION), transitions(rng, (sac_steps, BATCH))
     rollout = transitions(rng, (SEASON, 1))
     if algo == "ppo":
-        agent = make_ppo(PPOConfig(num_epochs=epochs), OBS, ACTION)
-        return agent.init, agent.update, rollout
-    agent = make_ipg(IPGConfig(num_epochs=epochs), OBS, ACTION)
+        return make_ppo(PPOConfig(num_epochs=epochs), OBS, ACTION), rollout
     batch = IPGBatch(rollout=rollout, replay=transitions(rng, (epochs, BATCH)))
-    return agent.init, agent.update, batch
+    return make_ipg(IPGConfig(num_epochs=epochs), OBS, ACTION), batch
 
 
 def timed(call: Callable, reps: int) -> float:
@@ -68,18 +66,20 @@ def timed(call: Callable, reps: int) -> float:
     return statistics.median(times)
 
 
-def measure(algo: str, epochs: int, sac_steps: int, reps: int) -> dict[str, float]:
+def measure(algo: str, epochs: int, sac_steps: int, reps: int, loop: str) -> dict[str, float]:
     rng = np.random.default_rng(0)
-    init, update, batch = build(algo, epochs, sac_steps, rng)
+    agent, batch = build(algo, epochs, sac_steps, rng)
     keys = jax.random.split(jax.random.key(0), SEEDS)
     stacked_batch = jax.tree.map(lambda x: np.stack([x] * SEEDS), batch)
-    states = jax.vmap(init)(keys)
-    single = jax.jit(update)
-    per_seed = [(seed_slice(states, i), keys[i]) for i in range(SEEDS)]
-    paths = {path: over_seeds(update, path) for path in ("vmap", "sequential")}
+    states = jax.vmap(agent.init)(keys)
+    one = make_update(agent, "sequential", loop)  # one seed as a stacked axis of 1
+    per_seed = [(jax.tree.map(lambda x, i=i: x[i : i + 1], states), keys[i : i + 1])
+                for i in range(SEEDS)]  # fmt: skip
+    one_batch = jax.tree.map(lambda x: x[None], batch)
+    paths = {path: make_update(agent, path, loop) for path in ("vmap", "sequential")}
     return {
-        "1 seed": timed(lambda: single(per_seed[0][0], batch, keys[0]), reps),
-        "5 separate calls": timed(lambda: [single(s, batch, k) for s, k in per_seed], reps),
+        "1 seed": timed(lambda: one(per_seed[0][0], one_batch, per_seed[0][1]), reps),
+        "5 separate calls": timed(lambda: [one(s, one_batch, k) for s, k in per_seed], reps),
         "5 seeds sequential": timed(lambda: paths["sequential"](states, stacked_batch, keys), reps),
         "5 seeds vmap": timed(lambda: paths["vmap"](states, stacked_batch, keys), reps),
     }
@@ -91,15 +91,17 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=1, help="PPO/IPG epochs per season")
     parser.add_argument("--sac-steps", type=int, default=5, help="SAC gradient steps per call")
     parser.add_argument("--reps", type=int, default=2)
+    parser.add_argument("--loop", default="auto", choices=UPDATE_LOOPS)
     args = parser.parse_args()
     default = resolve_seed_path("auto")
     print(f"jax {jax.__version__}, backend {jax.default_backend()}, devices {jax.devices()}; "
-          f"default seed path here: {default}\n")  # fmt: skip
+          f"default seed path here: {default}, update loop: "
+          f"{resolve_update_loop(args.loop)}\n")  # fmt: skip
     print("| algo | 1 seed (s) | 5 separate (s) | 5 sequential (s) | 5 vmap (s) | "
           "vmap / separate | sequential / separate | default / separate |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|")
     for algo in args.algos:
-        t = measure(algo, args.epochs, args.sac_steps, args.reps)
+        t = measure(algo, args.epochs, args.sac_steps, args.reps, args.loop)
         separate = t["5 separate calls"]
         chosen = t[f"5 seeds {default}"]
         print(f"| {algo} | {t['1 seed']:.2f} | {separate:.2f} | {t['5 seeds sequential']:.2f} | "

@@ -143,12 +143,14 @@ class TensorBoardWriter:
         return self._writers[seed]
 
     def write_season(self, season: int, metrics: SeasonMetrics) -> None:
-        """``add_scalar(name, value, season)`` for every seed and metric, then flushes."""
+        """``add_scalar(name, value, season)`` for every seed and finite metric (a NaN means
+        "nothing this season", e.g. no gradient step yet), then flushes."""
         for row in per_seed_rows(season, metrics):
             writer = self._writer(row.pop("seed"))
             row.pop("season")
             for name, value in row.items():
-                writer.add_scalar(name, float(value), global_step=season)
+                if math.isfinite(float(value)):
+                    writer.add_scalar(name, float(value), global_step=season)
             writer.flush()
 
     def close(self) -> None:

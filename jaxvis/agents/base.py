@@ -139,18 +139,20 @@ def check_field(owner: str, name: str, value: Any, ok: bool, allowed: str) -> No
 
 
 def check_obs_shape(owner: str, network: NetworkConfig, shape: tuple[int, ...]) -> None:
-    """``(H, W, C)``, or ``(F, H, W, C)`` with ``F == frame_stack``; goal-conditioned
-    networks take ``(2, ...)`` (state, goal) pairs of those (``jaxvis.networks.goal``)."""
-    single = "(H, W, C)" if network.frame_stack == 1 else f"({network.frame_stack}, H, W, C)"
+    """``(D,)`` for the MLP torso; ``(H, W, C)``, or ``(F, H, W, C)`` with
+    ``F == frame_stack``, for the CNN; goal-conditioned networks take ``(2, ...)`` (state,
+    goal) pairs of those (``jaxvis.networks.goal``)."""
+    stack = network.frame_stack
+    single = {1: "(D,)", 3: "(H, W, C)", 4: f"({stack}, H, W, C)"}[network.obs_rank]
     expected = f"(2, *{single})" if network.goal_conditioned else single
     plain = shape[1:] if network.goal_conditioned else shape
-    ok = len(plain) == (3 if network.frame_stack == 1 else 4)
-    ok = ok and (network.frame_stack == 1 or plain[0] == network.frame_stack)
+    ok = len(plain) == network.obs_rank
+    ok = ok and (network.obs_rank != 4 or plain[0] == stack)
     ok = ok and (not network.goal_conditioned or shape[:1] == (2,))
     if not ok:
         raise ValueError(
-            f"{owner}: obs_space.shape={shape} does not match network.frame_stack="
-            f"{network.frame_stack}, goal_conditioned={network.goal_conditioned}; "
+            f"{owner}: obs_space.shape={shape} does not match network.torso={network.torso!r}, "
+            f"frame_stack={stack}, goal_conditioned={network.goal_conditioned}; "
             f"allowed: {expected}"
         )
 
@@ -160,11 +162,18 @@ def check_spaces(
 ) -> tuple[tuple[int, ...], int]:
     """Validates the env spaces against ``network``; returns ``(obs_shape, action_dim)``.
 
-    Observations: uint8 Box as :func:`check_obs_shape` allows.
+    Observations: a Box of ``network.obs_dtype`` (uint8 images; any float dtype for vectors,
+    cast to float32 by the host) shaped as :func:`check_obs_shape` allows.
     Actions: a 1-D float Box with symmetric bounds equal to ``network.action_bound``.
     """
-    if not isinstance(obs_space, gymnasium.spaces.Box) or obs_space.dtype != np.uint8:
-        raise ValueError(f"{owner}: obs_space must be a uint8 Box, got {obs_space!r}")
+    dtype = np.dtype(network.obs_dtype)
+    box = isinstance(obs_space, gymnasium.spaces.Box)
+    if not box or not (obs_space.dtype == dtype or np.issubdtype(obs_space.dtype, np.floating)
+                       and dtype == np.float32):  # fmt: skip
+        raise ValueError(
+            f"{owner}: obs_space must be a {dtype.name} Box for network.torso="
+            f"{network.torso!r}, got {obs_space!r}"
+        )
     shape = tuple(obs_space.shape)
     check_obs_shape(owner, network, shape)
     if not isinstance(action_space, gymnasium.spaces.Box) or len(action_space.shape) != 1:

@@ -114,13 +114,15 @@ def check_onpolicy_network(owner: str, network: NetworkConfig, heads: tuple[str,
     )
 
 
-def check_rollout(rollout: Transition, obs_shape: tuple[int, ...], action_dim: int) -> None:
+def check_rollout(
+    rollout: Transition, obs_shape: tuple[int, ...], action_dim: int, network: NetworkConfig
+) -> None:
     """Shape/dtype checks of a time-major ``Transition [T, E]`` at the update's entry."""
     chex.assert_rank([rollout.reward, rollout.terminated, rollout.truncated], 2)
     t_e = rollout.reward.shape
     chex.assert_shape([rollout.obs, rollout.next_obs], (*t_e, *obs_shape))
     chex.assert_shape(rollout.action, (*t_e, action_dim))
-    chex.assert_type([rollout.obs, rollout.next_obs], jnp.uint8)
+    chex.assert_type([rollout.obs, rollout.next_obs], network.obs_dtype)
     chex.assert_type([rollout.action, rollout.reward], float)
 
 
@@ -128,7 +130,7 @@ def init_params(
     networks: Networks, key: PRNGKey, obs_shape: tuple[int, ...], action_dim: int
 ) -> Params:
     """Shared params from zero examples of one observation and one action."""
-    obs = jnp.zeros(obs_shape, jnp.uint8)
+    obs = jnp.zeros(obs_shape, networks.config.obs_dtype)
     return networks.init(key, obs, jnp.zeros((action_dim,), jnp.float32))
 
 

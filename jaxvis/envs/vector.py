@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import multiprocessing as mp
+import signal
 import traceback
 from collections.abc import Callable, Sequence
 from multiprocessing.connection import Connection, wait
@@ -136,7 +137,14 @@ def next_observations(obs: np.ndarray, info: dict) -> np.ndarray:
 
 
 def _worker(conn: Connection, env_fns: dict[int, EnvFn]) -> None:
-    """Runs the envs it owns; answers each command as soon as it is done."""
+    """Runs the envs it owns; answers each command as soon as it is done.
+
+    Workers ignore SIGINT and SIGTERM: Ctrl-C (or ``timeout``) signals the whole process
+    group, and the parent must be able to finish its step, save a checkpoint and close the
+    workers itself rather than find them dead.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     envs = {i: fn() for i, fn in env_fns.items()}
     try:
         while True:

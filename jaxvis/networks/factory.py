@@ -31,6 +31,7 @@ import jax.numpy as jnp
 
 from jaxvis.networks.cnn import FeatureNetwork
 from jaxvis.networks.heads import EnsembleQHead, GaussianActorHead, ValueHead
+from jaxvis.networks.mlp import VectorTorso
 from jaxvis.types import Params
 
 ATTENTIONS = ("none", "luong", "bahdanau")
@@ -39,7 +40,9 @@ ATTENTION_FORMS = ("row", "spatial")
 NORMS = ("auto", "affine", "batch", "none")
 POLICIES = ("clipped_gaussian", "tanh_gaussian")
 HEADS = ("actor", "critic", "baseline")
+TORSOS = ("cnn", "mlp")
 _WIDTH_FIELDS = (
+    "vector_hidden",
     "conv_filters",
     "torso_hidden",
     "actor_hidden",
@@ -76,6 +79,8 @@ class NetworkConfig:
     """Static description of the feature network and heads (defaults: the original code)."""
 
     # Feature network (SPEC section 2; original-code-notes 1.1-1.4).
+    torso: str = "cnn"  # 'cnn': uint8 images; 'mlp': float state vectors [D] (vector_hidden)
+    vector_hidden: tuple[int, ...] = (256, 256)  # widths of the 'mlp' torso; last = features
     attention: str = "none"  # 'none' | 'luong' | 'bahdanau' (paper Sec. III-C)
     arch: int = 0  # attention combine 0-3 (paper Fig. 3); unused with attention='none'
     attention_form: str = "row"  # 'row': along W per row (original); 'spatial': all H*W
@@ -100,6 +105,7 @@ class NetworkConfig:
     critic_sees_goal: bool = True  # Q and V see the goal too (False = original)
 
     def __post_init__(self) -> None:
+        _check_choice("torso", self.torso, TORSOS)
         _check_choice("attention", self.attention, ATTENTIONS)
         _check_choice("arch", self.arch, ARCHS)
         _check_choice("attention_form", self.attention_form, ATTENTION_FORMS)
@@ -114,6 +120,13 @@ class NetworkConfig:
                 f"NetworkConfig.heads={self.heads!r} is not allowed; allowed: a non-empty "
                 f"tuple of {HEADS}"
             )
+        image_only = {"attention": "none", "frame_stack": 1, "use_lstm": False}
+        for name, plain in image_only.items():
+            if self.torso == "mlp" and getattr(self, name) != plain:
+                raise ValueError(
+                    f"NetworkConfig.{name}={getattr(self, name)!r} is not allowed with "
+                    f"torso='mlp'; allowed: {plain!r} (it is an image option)"
+                )
         if self.use_lstm and self.frame_stack < 2:
             raise ValueError(
                 f"NetworkConfig.use_lstm=True needs frame_stack >= 2, got {self.frame_stack}"
@@ -129,6 +142,18 @@ class NetworkConfig:
         if self.norm != "auto":
             return self.norm
         return "none" if self.use_lstm else "affine"
+
+    @property
+    def obs_rank(self) -> int:
+        """Dims of one plain observation: 1 (vector), 3 (H, W, C) or 4 (F, H, W, C)."""
+        if self.torso == "mlp":
+            return 1
+        return 3 if self.frame_stack == 1 else 4
+
+    @property
+    def obs_dtype(self) -> jnp.dtype:
+        """What the torso reads: uint8 images (CNN) or float32 state vectors (MLP)."""
+        return jnp.dtype(jnp.float32 if self.torso == "mlp" else jnp.uint8)
 
     @property
     def critic_goal(self) -> bool:
@@ -275,15 +300,19 @@ class Networks:
 def make_networks(config: NetworkConfig, action_dim: int) -> Networks:
     """Builds the torso and heads described by ``config`` for ``action_dim`` actions."""
     _check_positive_int("make_networks action_dim", action_dim)
-    torso = FeatureNetwork(
-        conv_filters=config.conv_filters,
-        hidden=config.torso_hidden,
-        attention=config.attention,
-        arch=config.arch,
-        spatial=config.attention_form == "spatial",
-        norm=config.resolved_norm,
-        frame_stack=config.frame_stack,
-        lstm_units=config.lstm_units if config.use_lstm else 0,
+    torso = (
+        VectorTorso(config.vector_hidden)
+        if config.torso == "mlp"
+        else FeatureNetwork(
+            conv_filters=config.conv_filters,
+            hidden=config.torso_hidden,
+            attention=config.attention,
+            arch=config.arch,
+            spatial=config.attention_form == "spatial",
+            norm=config.resolved_norm,
+            frame_stack=config.frame_stack,
+            lstm_units=config.lstm_units if config.use_lstm else 0,
+        )
     )
     actor = GaussianActorHead(
         action_dim=action_dim,

@@ -44,7 +44,7 @@ def pair_goal_transition(batch: GoalTransition, obs_rank: int) -> Transition:
 class GoalPairNetworks(Networks):
     """:class:`Networks` whose observations are (state, goal) pairs (module docstring)."""
 
-    obs_rank: int  # dims of one plain observation: 3 (H, W, C) or 4 (S, H, W, C)
+    obs_rank: int  # dims of one plain observation: 1 (D), 3 (H, W, C) or 4 (S, H, W, C)
 
     def _split(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
         axis = obs.ndim - self.obs_rank - 1
@@ -100,6 +100,5 @@ def make_agent_networks(config: NetworkConfig, action_dim: int) -> Networks:
     networks = make_networks(config, action_dim)
     if not config.goal_conditioned:
         return networks
-    obs_rank = 3 if config.frame_stack == 1 else 4
     fields = {name: getattr(networks, name) for name in networks.__dataclass_fields__}
-    return GoalPairNetworks(**fields, obs_rank=obs_rank)
+    return GoalPairNetworks(**fields, obs_rank=config.obs_rank)

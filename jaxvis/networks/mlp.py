@@ -10,6 +10,7 @@ from collections.abc import Sequence
 
 import flax.linen as nn
 import jax
+import jax.numpy as jnp
 
 # Keras `glorot_uniform`: U(+-sqrt(6 / (fan_in + fan_out))), fans include the receptive field.
 glorot_uniform = nn.initializers.glorot_uniform()
@@ -35,3 +36,20 @@ class MLP(nn.Module):
             if self.activate_final or i < len(self.features) - 1:
                 x = nn.relu(x)
         return x
+
+
+class VectorTorso(nn.Module):
+    """State-vector torso: ``float [..., D]`` -> ``float32 [..., hidden[-1]]`` through a ReLU
+    MLP. The input is used as it is (no /255 scaling: vectors are not images).
+
+    Attributes:
+        hidden: Dense widths; the last is the feature size (default 256-256).
+    """
+
+    hidden: Sequence[int] = (256, 256)
+
+    @nn.compact
+    def __call__(self, obs: jax.Array, train: bool = False) -> jax.Array:
+        if not jnp.issubdtype(obs.dtype, jnp.floating):
+            raise ValueError(f"vector observations must be floats, got dtype {obs.dtype}")
+        return MLP(tuple(self.hidden), name="mlp")(obs.astype(jnp.float32))

@@ -70,13 +70,13 @@ def _add_model_options(parser: argparse.ArgumentParser) -> None:
     add = parser.add_argument
     add("--algo", choices=ALGOS, help=f"algorithm (default ipg): {_choices(ALGOS)}")
     add("--her", choices=HER_MODES, help=f"hindsight goals, not with ppo: {_choices(HER_MODES)}")
-    envs = (*ENV_ALIASES, *ENV_IDS)
     aliases = ", ".join(f"{a} = {i}" for a, i in ENV_ALIASES.items())
     add(
         "--env",
-        choices=envs,
         metavar="ENV",
-        help=f"env id ({_choices(ENV_IDS)}) or alias ({aliases}); default kuka",
+        help=f"env id ({_choices(ENV_IDS)}, or any registered gymnasium id with a Box "
+        f"observation (float vector or uint8 image) and a 1-D Box action) or alias ({aliases}); "
+        "default kuka",
     )
     add("--attention", choices=ATTENTIONS, help=f"attention: {_choices(ATTENTIONS)}")
     add("--arch", type=int, choices=ARCHS, help="attention combine architecture (paper Fig. 3)")

@@ -27,12 +27,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
 
+import gymnasium
 import yaml
 
 from jaxvis.agents.ipg.config import IPGConfig
 from jaxvis.agents.ppo.config import PPOConfig
 from jaxvis.agents.sac.config import SACConfig
-from jaxvis.envs import ENV_IDS
+from jaxvis.envs.spaces import check_env_id, is_vector_env
 from jaxvis.training.seeds import SEED_PATHS
 
 AgentConfig = SACConfig | PPOConfig | IPGConfig
@@ -117,7 +118,10 @@ class RunConfig:
         _check_choice("her", self.her, HER_MODES)
         if self.algo == "ppo" and self.her != "none":
             _fail("her", self.her, "'none' with algo='ppo' (HER relabels a replay buffer)")
-        _check_choice("env", self.env, ENV_IDS)
+        try:
+            check_env_id(self.env)
+        except ValueError as error:
+            raise ValueError(f"RunConfig.{error}") from None
         for name in ("seeds", "envs_per_seed", "seasons", "season_steps", "eval_episodes"):
             _check_int(name, getattr(self, name), 1)
         _check_int("checkpoint_every", self.checkpoint_every, 1)
@@ -305,12 +309,18 @@ def requested_overrides(options: Mapping[str, Any]) -> dict[str, Any]:
     return merged
 
 
-def implied_overrides(algo: str, her: Any, season_steps: Any) -> dict[str, Any]:
+def implied_overrides(algo: str, her: Any, season_steps: Any, env: Any = None) -> dict[str, Any]:
     """Agent settings that follow from run choices (lowest priority): HER -> the networks see
-    the goal; PPO/IPG's update splits ``season_steps`` per seed, as the run collects."""
+    the goal; a state-vector env -> the MLP torso; PPO/IPG's update splits ``season_steps``
+    per seed, as the run collects."""
     agent: dict[str, Any] = {}
+    network: dict[str, Any] = {}
     if her in HER_MODES and her != "none" and algo != "ppo":
-        agent["network"] = {"goal_conditioned": True}
+        network["goal_conditioned"] = True
+    if isinstance(env, str) and env in gymnasium.registry and is_vector_env(env):
+        network["torso"] = "mlp"
+    if network:
+        agent["network"] = network
     if algo in ("ppo", "ipg"):
         agent["season_steps"] = season_steps
     return {"agent": agent}
@@ -328,7 +338,9 @@ def build_run_config(options: Mapping[str, Any]) -> RunConfig:
     her = requested.get("her", RunConfig.her)
     steps = requested.get("season_steps", RunConfig.season_steps)
     base = RunConfig(algo=algo, agent=default_agent(algo, options.get("preset") or "code"))
-    return apply_overrides(base, merge_overrides(implied_overrides(algo, her, steps), requested))
+    env = requested.get("env", RunConfig.env)
+    implied = implied_overrides(algo, her, steps, env)
+    return apply_overrides(base, merge_overrides(implied, requested))
 
 
 def _to_json(value: Any) -> Any:

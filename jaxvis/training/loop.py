@@ -24,6 +24,7 @@ import numpy as np
 
 from jaxvis.agents import make_ipg, make_ppo, make_sac
 from jaxvis.checkpoint import Checkpointer
+from jaxvis.envs.spaces import adapter_wrappers
 from jaxvis.envs.vector import make_vector_env
 from jaxvis.envs.wrappers import FrameStack
 from jaxvis.logging import ConsoleProgress, MetricsCSV, TensorBoardWriter
@@ -80,9 +81,12 @@ def metric_columns(algo: str) -> tuple[str, ...]:
 
 
 def make_env(config: RunConfig, evaluation: bool = False):
-    """The ``S * E`` sub-envs (frame-stacked when the network stacks)."""
+    """The ``S * E`` sub-envs: float32 vectors, actions in [-1, 1] (``envs.spaces``), frame
+    stacks when the network stacks."""
     stack = config.agent.network.frame_stack
-    wrappers = (functools.partial(FrameStack, num_stack=stack),) if stack > 1 else ()
+    wrappers = adapter_wrappers(config.env)
+    if stack > 1:
+        wrappers = (*wrappers, functools.partial(FrameStack, num_stack=stack))
     return make_vector_env(
         config.env, config.seeds, config.envs_per_seed, workers=config.workers, wrappers=wrappers
     )
@@ -238,7 +242,11 @@ class Trainer:
             "mean_val_score": np.array(c["val_sum"]) / c["season"],
             "mean_episode_length": lengths,
             "val_episode_length": val_len,
-            **{k: np.asarray(losses[k]) for k in LOSS_COLUMNS[cfg.algo] if k in losses},
+            # NaN where no gradient step ran this season (SAC's warm-up).
+            **{
+                k: np.asarray(losses.get(k, np.full(cfg.seeds, np.nan)))
+                for k in LOSS_COLUMNS[cfg.algo]
+            },
             "steps_per_s": np.full(cfg.seeds, steps * self.env.num_envs / train_time),
             "wall_time": np.full(cfg.seeds, c["wall_time"]),
         }
@@ -253,7 +261,8 @@ def agent_obs_space(space: gymnasium.spaces.Box, goals: bool) -> gymnasium.space
     """The env's observation space, or (state, goal) pairs of it for HER."""
     if not goals:
         return space
-    return gymnasium.spaces.Box(0, 255, (2, *space.shape), space.dtype)
+    low, high = (np.stack([bound] * 2) for bound in (space.low, space.high))
+    return gymnasium.spaces.Box(low, high, (2, *space.shape), space.dtype)
 
 
 def _act_keys(state: LearnerState) -> jax.Array:

@@ -1,5 +1,5 @@
 """The contract every agent keeps, for every feature net: [sac, ppo, ipg] x [plain, attention,
-stack + LSTM, goal-conditioned] (optax ``test_scalers`` style).
+stack + LSTM, goal-conditioned, state vectors] (optax ``test_scalers`` style).
 
 Small widths and 16x16 images keep the 9 combinations cheap; the maths is the same as at full
 size.
@@ -38,12 +38,16 @@ FEATURE_NETS = {
     "stack+lstm": {"frame_stack": 3, "use_lstm": True, "lstm_units": 4},
     # HER's goal-conditioned agents take (state, goal) pairs (jaxvis.networks.goal).
     "goal": {"goal_conditioned": True},
+    # State-vector observations through the MLP torso (gymnasium control tasks).
+    "vector": {"torso": "mlp", "vector_hidden": (16, 16)},
 }
 T, E, B, EPOCHS = 8, 4, 16, 2  # season of 32 steps in 2 minibatches of 16
 ACTION_SPACE = gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
 
 
 def obs_space(net: str) -> gymnasium.spaces.Box:
+    if net == "vector":
+        return gymnasium.spaces.Box(-5.0, 5.0, (5,), np.float32)
     shape = (3, 16, 16, 3) if FEATURE_NETS[net].get("frame_stack") else (16, 16, 3)
     if FEATURE_NETS[net].get("goal_conditioned"):
         shape = (2, *shape)
@@ -67,16 +71,24 @@ def make_agent(algo: str, net: str):
     return make_ipg(config, obs_space(net), ACTION_SPACE)
 
 
+def observations(rng: np.random.Generator, lead: tuple[int, ...], net: str) -> np.ndarray:
+    """Random images (uint8), or float32 vectors for the MLP torso."""
+    shape = (*lead, *obs_space(net).shape)
+    if net == "vector":
+        return rng.normal(size=shape).astype(np.float32)
+    return rng.integers(0, 256, shape, dtype=np.uint8)
+
+
 def transitions(seed: int, lead: tuple[int, ...], net: str, terminal: bool = False) -> Transition:
     """Random transitions with leading axes ``lead``; some terminate, some truncate (all
     terminate with ``terminal``, which makes every value target the reward itself)."""
     rng = np.random.default_rng(seed)
     flags = np.zeros((2, *lead)) if terminal else rng.random((2, *lead))
     return Transition(
-        obs=rng.integers(0, 256, (*lead, *obs_space(net).shape), dtype=np.uint8),
+        obs=observations(rng, lead, net),
         action=rng.uniform(-1, 1, (*lead, 2)).astype(np.float32),
         reward=(rng.random(lead) < 0.3).astype(np.float32),
-        next_obs=rng.integers(0, 256, (*lead, *obs_space(net).shape), dtype=np.uint8),
+        next_obs=observations(rng, lead, net),
         terminated=flags[0] < 0.1,
         truncated=(flags[0] >= 0.1) & (flags[1] < 0.1),
     )

@@ -39,7 +39,11 @@ def _files(workdir: Path) -> dict[str, str]:
 MALFORMED = [
     (["--algo", "dqn"], r"--algo: invalid choice: 'dqn'.*'sac', 'ppo', 'ipg'"),
     (["--her", "sometimes"], r"--her: invalid choice: 'sometimes'.*'future-F'"),
-    (["--env", "cartpole"], r"--env: invalid choice: 'cartpole'.*'kuka'"),
+    (["--env", "cartpole"], r"RunConfig.env='cartpole' is not allowed.*\(it is not registered\)"),
+    (
+        ["--env", "CartPole-v1"],
+        r"env='CartPole-v1' is not allowed.*\(its action space Discrete\(2\) is not a 1-D",
+    ),
     (["--attention", "dot"], r"--attention: invalid choice: 'dot'.*'luong'"),
     (["--arch", "4"], r"--arch: invalid choice: 4 \(choose from 0, 1, 2, 3\)"),
     (["--seed-path", "pmap"], r"--seed-path: invalid choice: 'pmap'"),

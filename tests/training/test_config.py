@@ -216,10 +216,13 @@ def test_implied_overrides():
     assert implied_overrides("ppo", "final", 64) == {"agent": {"season_steps": 64}}
 
 
-def test_her_turns_on_goal_conditioning_which_the_agents_check():
-    # No agent takes goals yet (the HER issue adds them); the message names the field.
-    with pytest.raises(ValueError, match="SACConfig.network.goal_conditioned=True"):
-        build_run_config({"algo": "sac", "her": "future"})
+def test_her_turns_on_goal_conditioning_and_vector_envs_the_mlp_torso():
+    for algo in ("sac", "ipg"):
+        assert build_run_config({"algo": algo, "her": "future"}).agent.network.goal_conditioned
+    assert not build_run_config({"algo": "ipg"}).agent.network.goal_conditioned
+    vector = build_run_config({"algo": "sac", "env": "Pendulum-v1"})
+    assert vector.agent.network.torso == "mlp"
+    assert build_run_config({"algo": "sac"}).agent.network.torso == "cnn"
     with pytest.raises(ValueError, match=r"RunConfig\.her='future'.*algo='ppo'"):
         build_run_config({"algo": "ppo", "her": "future"})
 

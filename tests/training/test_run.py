@@ -122,3 +122,21 @@ def test_sigterm_saves_a_checkpoint_and_exits_cleanly(tmp_path):
     steps = sorted(int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit())
     seasons = {int(r["season"]) for r in read_metrics(out)}
     assert steps[-1] == max(seasons) + 1  # the last finished season is checkpointed
+
+
+@pytest.mark.slow
+def test_sigint_to_the_whole_process_group_saves_and_exits(tmp_path):
+    """Ctrl-C signals every process of the group, env workers included: they must survive
+    so the trainer can save and close them (2 workers: the env pool, not in-process envs)."""
+    out = tmp_path / "run"
+    args = tiny_args("ppo", out, 50, "--season-steps", "256", "--envs-per-seed", "2")
+    args[args.index("--workers") + 1] = "2"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    child = subprocess.Popen([sys.executable, str(ROOT / "experiments" / "run.py"), *args],
+                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                             process_group=0)  # fmt: skip
+    _wait_for_checkpoint(child, out, 1)
+    os.killpg(child.pid, signal.SIGINT)
+    output = child.communicate(timeout=300)[0].decode()
+    assert child.returncode == 128 + signal.SIGINT, output
+    assert "Traceback" not in output

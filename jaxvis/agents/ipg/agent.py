@@ -212,8 +212,8 @@ class IPGAgent:
     ) -> tuple[SeasonBatch, tuple[jax.Array, Transition]]:
         """The season batch, and per epoch a key and the epoch's replay batch."""
         cfg = self.config
-        check_rollout(batch.rollout, self.obs_shape, self.action_dim)
-        check_rollout(batch.replay, self.obs_shape, self.action_dim)
+        check_rollout(batch.rollout, self.obs_shape, self.action_dim, self.config.network)
+        check_rollout(batch.replay, self.obs_shape, self.action_dim, self.config.network)
         chex.assert_shape(batch.replay.reward, (cfg.num_epochs, cfg.replay_batch_size))
         season = self._season_batch(state.params, batch.rollout)
         return season, (jax.random.split(key, cfg.num_epochs), batch.replay)

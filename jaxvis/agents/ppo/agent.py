@@ -119,7 +119,7 @@ class PPOAgent:
         self, state: PPOState, rollout: Transition, key: PRNGKey
     ) -> tuple[SeasonBatch, jax.Array]:
         """The season batch (GAE from the unchanged params) and one key per epoch."""
-        check_rollout(rollout, self.obs_shape, self.action_dim)
+        check_rollout(rollout, self.obs_shape, self.action_dim, self.config.network)
         cfg = self.config
         adv, target = season_advantages(
             self.networks,

@@ -160,7 +160,7 @@ class SACAgent:
 
     def init(self, key: PRNGKey) -> SACState:
         """Fresh params, targets equal to the online torso and critic, ``alpha = initial_alpha``."""
-        obs = jnp.zeros((1, *self.obs_shape), jnp.uint8)
+        obs = jnp.zeros((1, *self.obs_shape), self.config.network.obs_dtype)
         params = self.networks.init(key, obs, jnp.zeros((1, self.action_dim), jnp.float32))
         log_alpha = jnp.log(jnp.asarray(self.config.initial_alpha, jnp.float32))
         return SACState(
@@ -277,7 +277,7 @@ class SACAgent:
         chex.assert_shape([batch.obs, batch.next_obs], (batch_size, *self.obs_shape))
         chex.assert_shape(batch.action, (batch_size, self.action_dim))
         chex.assert_shape([batch.reward, batch.terminated, batch.truncated], (batch_size,))
-        chex.assert_type([batch.obs, batch.next_obs], jnp.uint8)
+        chex.assert_type([batch.obs, batch.next_obs], self.config.network.obs_dtype)
         chex.assert_type([batch.action, batch.reward], jnp.float32)
 
 
@@ -300,7 +300,7 @@ def make_sac(
     """
     _, action_dim = check_spaces("make_sac", config.network, obs_space, action_space)
     networks = make_agent_networks(config.network, action_dim)
-    obs = jnp.zeros((1, *obs_space.shape), jnp.uint8)
+    obs = jnp.zeros((1, *obs_space.shape), config.network.obs_dtype)
     example = jax.eval_shape(networks.init, jax.random.key(0), obs, jnp.zeros((1, action_dim)))
     optimizer = functools.partial(
         make_loss_optimizer, example, learning_rate=config.learning_rate, eps=config.adam_eps
