@@ -68,7 +68,8 @@ def adapter_wrappers(env_id: str) -> tuple:
     if len(obs_space.shape) == 1 and obs_space.dtype != np.float32:
         wrappers.append(functools.partial(gym.wrappers.DtypeObservation, dtype=np.float32))
     if not (np.all(action_space.low == -1.0) and np.all(action_space.high == 1.0)):
-        wrappers.append(
-            functools.partial(gym.wrappers.RescaleAction, min_action=-1.0, max_action=1.0)
-        )
+        # float32 bounds: float64 ones make gymnasium warn that the Box lowers precision.
+        unit = np.ones(action_space.shape, np.float32)
+        rescale = functools.partial(gym.wrappers.RescaleAction, min_action=-unit, max_action=unit)
+        wrappers.append(rescale)
     return tuple(wrappers)

@@ -299,10 +299,16 @@ def summary(run_dir: Path, config: RunConfig) -> str:
     score = np.array([float(r["season_score"]) for r in rows])
     return (
         f"finished {config.seasons} seasons x {config.seeds} seeds of {config.algo} "
-        f"(her {config.her}) on {config.env}: season score {np.nanmean(score):.3f} "
+        f"(her {config.her}) on {config.env}: season score {_mean_text(score)} "
         f"(per seed {np.round(score, 3).tolist()}), validation {np.mean(val):.3f} "
         f"(per seed {np.round(val, 3).tolist()}); metrics in {run_dir / 'metrics.csv'}"
     )
+
+
+def _mean_text(values: np.ndarray) -> str:
+    """The mean over seeds of the finite values, or a note that there were none."""
+    finite = values[np.isfinite(values)]
+    return f"{finite.mean():.3f}" if finite.size else "nan (no episode finished)"
 
 
 def run_training(config: RunConfig, run_dir: Path, resume: bool) -> int:

@@ -57,6 +57,16 @@ def _unstack(tree: Any) -> list[Any]:
 _stack = jax.jit(stack_seeds)
 
 
+def loop_seeds(fn: Callable) -> Callable:
+    """Wraps a per-seed ``fn`` (jitted or a host function) to loop over the seed axis: one
+    dispatch to slice every argument, ``fn`` per seed, one to restack the results."""
+
+    def sequential(*args: Any) -> Any:
+        return _stack([fn(*seed_args) for seed_args in _unstack(args)])
+
+    return sequential
+
+
 def over_seeds(fn: Callable, path: str = "auto") -> Callable:
     """Wraps ``fn(*args)`` (per seed) to take and return trees with a leading seed axis.
 
@@ -66,9 +76,4 @@ def over_seeds(fn: Callable, path: str = "auto") -> Callable:
     """
     if resolve_seed_path(path) == "vmap":
         return jax.jit(jax.vmap(fn))
-    per_seed = jax.jit(fn)
-
-    def sequential(*args: Any) -> Any:
-        return _stack([per_seed(*seed_args) for seed_args in _unstack(args)])
-
-    return sequential
+    return loop_seeds(jax.jit(fn))

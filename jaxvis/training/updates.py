@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxvis.agents.base import EpochAgent, scan_epochs
-from jaxvis.training.seeds import over_seeds
+from jaxvis.training.seeds import loop_seeds, over_seeds, resolve_seed_path
 from jaxvis.types import Metrics
 
 UPDATE_LOOPS = ("auto", "scan", "host")
@@ -39,41 +39,47 @@ def resolve_update_loop(loop: str, backend: str | None = None) -> str:
     return "host" if (backend or jax.default_backend()) == "cpu" else "scan"
 
 
+@partial(jax.jit, static_argnums=(1, 2))
+def _epoch_slices(xs: Any, num_epochs: int, axis: int) -> list[Any]:
+    """``xs`` with leaves ``[(S,) N, ...]`` -> ``N`` trees ``[(S,) ...]`` in one dispatch."""
+    return [jax.tree.map(lambda leaf, i=i: jnp.take(leaf, i, axis), xs) for i in range(num_epochs)]
+
+
 @partial(jax.jit, static_argnums=1)
-def _epoch_slices(xs: Any, num_epochs: int) -> list[Any]:
-    """``xs`` with leaves ``[S, N, ...]`` -> ``N`` trees ``[S, ...]`` in one dispatch."""
-    return [jax.tree.map(lambda leaf, i=i: leaf[:, i], xs) for i in range(num_epochs)]
-
-
-@jax.jit
-def _stack_epochs(metrics: list[Metrics]) -> Metrics:
-    """``N`` metric dicts ``[S]`` -> one dict ``[S, N]``."""
-    return jax.tree.map(lambda *m: jnp.stack(m, axis=1), *metrics)
+def _stack_epochs(metrics: list[Metrics], axis: int) -> Metrics:
+    """``N`` metric dicts ``[(S,)]`` -> one dict ``[(S,) N]``."""
+    return jax.tree.map(lambda *m: jnp.stack(m, axis=axis), *metrics)
 
 
 @dataclasses.dataclass(frozen=True)
 class HostEpochs:
-    """The host loop: seed-wrapped ``prepare``, unrolled ``epoch`` and ``finish`` calls."""
+    """The host loop over jitted ``prepare``, unrolled ``epoch`` and ``finish`` calls; the
+    epoch axis of the prepared inputs is ``axis`` (1 when the stages are vmapped over seeds,
+    0 for one seed)."""
 
     prepare: Callable[..., tuple[Any, Any]]
     epoch: Callable[..., tuple[Any, Metrics]]
     finish: Callable[..., tuple[Any, Metrics]]
+    axis: int
 
     def __call__(self, state: Any, batch: Any, key: jax.Array) -> tuple[Any, Metrics]:
-        """Same contract as the scanned update: seed-stacked state, batch and keys."""
+        """Same contract as the scanned update."""
         context, xs = self.prepare(state, batch, key)
-        num_epochs = jax.tree.leaves(xs)[0].shape[1]
+        num_epochs = jax.tree.leaves(xs)[0].shape[self.axis]
         metrics = []
-        for x in _epoch_slices(xs, num_epochs):
+        for x in _epoch_slices(xs, num_epochs, self.axis):
             state, epoch_metrics = self.epoch(state, context, x)
             metrics.append(epoch_metrics)
-        return self.finish(state, _stack_epochs(metrics))
+        return self.finish(state, _stack_epochs(metrics, self.axis))
 
 
 def make_update(
     agent: EpochAgent, seed_path: str = "auto", loop: str = "auto"
 ) -> Callable[[Any, Any, jax.Array], tuple[Any, Metrics]]:
     """``update(states [S], batches [S], keys [S]) -> (states [S], metrics [S])``.
+
+    On the sequential seed path the host loop runs each seed's whole update in turn, so the
+    states are sliced and restacked once per update, not once per epoch.
 
     Args:
         agent: the agent; its stages must be pure per seed.
@@ -82,8 +88,7 @@ def make_update(
     """
     if resolve_update_loop(loop) == "scan":
         return over_seeds(partial(scan_epochs, agent), seed_path)
-    return HostEpochs(
-        prepare=over_seeds(agent.prepare, seed_path),
-        epoch=over_seeds(partial(agent.epoch, unroll=True), seed_path),
-        finish=over_seeds(agent.finish, seed_path),
-    )
+    stages = (agent.prepare, partial(agent.epoch, unroll=True), agent.finish)
+    if resolve_seed_path(seed_path) == "vmap":
+        return HostEpochs(*(jax.jit(jax.vmap(stage)) for stage in stages), axis=1)
+    return loop_seeds(HostEpochs(*(jax.jit(stage) for stage in stages), axis=0))

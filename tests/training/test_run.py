@@ -13,9 +13,11 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from jaxvis.training.cli import main_exit_code
+from jaxvis.training.learners import PPOLearner, check_finite
 from jaxvis.training.loop import metric_columns, run_training
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -58,6 +60,8 @@ SMOKE = [
     ("ipg", ["--her", "final-F", "--attention", "luong", "--arch", "1"]),
     ("sac", ["--her", "success"]),
     ("ppo", ["--stack", "3", "--lstm"]),
+    # A state-vector gymnasium task (the MLP torso); 200 steps finish one episode a season.
+    ("ipg", ["--env", "Pendulum-v1", "--season-steps", "200"]),
 ]
 
 
@@ -140,3 +144,31 @@ def test_sigint_to_the_whole_process_group_saves_and_exits(tmp_path):
     output = child.communicate(timeout=300)[0].decode()
     assert child.returncode == 128 + signal.SIGINT, output
     assert "Traceback" not in output
+
+
+@pytest.mark.slow
+def test_a_diverging_loss_stops_the_run_with_a_message(tmp_path, capsys):
+    """A learning rate of 1e30 blows the losses up in the first update: exit status 1 and a
+    message naming the loss."""
+    assert run(tiny_args("ppo", tmp_path / "run", 3, "--set", "agent.learning_rate=1e30")) == 1
+    assert "is not finite" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_divergence_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):
+    """A NaN loss in season 2 stops the run; season 1's checkpoint and row stay."""
+    original = PPOLearner.season_update
+    calls = []
+
+    def nan_in_second_season(self, learner, rows, counters):
+        calls.append(1)
+        learner, metrics = original(self, learner, rows, counters)
+        if len(calls) == 2:
+            check_finite({"baseline/loss": np.array([np.nan])}, np.array([True]))
+        return learner, metrics
+
+    monkeypatch.setattr(PPOLearner, "season_update", nan_in_second_season)
+    out = tmp_path / "run"
+    assert run(tiny_args("ppo", out, 3)) == 1
+    steps = sorted(int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit())
+    assert steps == [1] and [r["season"] for r in read_metrics(out)] == ["0"]
