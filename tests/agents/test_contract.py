@@ -188,10 +188,13 @@ def test_value_loss_falls_on_a_fixed_batch(case):
 
 
 @pytest.mark.parametrize("path", ["vmap", "sequential"])
-def test_host_driven_epochs_equal_the_scanned_update(case, path):
+@pytest.mark.parametrize("algo", ["sac", "ppo", "ipg"])
+def test_host_driven_epochs_equal_the_scanned_update(algo, path):
     """``make_update(loop='host')`` (jitted prepare, unrolled epochs looped in Python, finish)
-    gives the scanned ``update``'s states and metrics, for 2 seeds on either seed path."""
-    algo, net, agent, _, _ = case
+    gives the scanned ``update``'s states and metrics, for 2 seeds on either seed path. The
+    stages are per agent, not per feature net, so the plain net stands for all."""
+    net = "plain"
+    agent = make_agent(algo, net)
     keys = jax.random.split(jax.random.key(4), 2)
     batches = [make_batch(algo, net, seed=10 * i + 1) for i in range(2)]
     if algo == "sac":  # SAC's staged update is update_many over [N, B] batches
