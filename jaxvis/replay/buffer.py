@@ -80,6 +80,10 @@ class BufferState:
     Attributes:
         frames: obs dtype ``[E, N, *frame_shape]``; absolute frame ``f`` is in slot ``f % N``.
         frame_count: int32 ``[E]``, frames written per stream so far.
+        last_frame: obs dtype ``[E, *frame_shape]``, a copy of each stream's newest frame.
+            ``add`` compares the next obs with it instead of reading ``frames``: on XLA:CPU
+            any read of ``frames`` in ``add`` made the in-place writes copy the whole ring
+            (about 50 ms per add for a 20000-slot Kuka buffer).
         obs_frames: int32 ``[E, C(, F)]``, absolute frame indices of each transition's obs.
         action: ``[E, C, *action_shape]``, as added.
         reward: ``[E, C]``, as added.
@@ -96,6 +100,7 @@ class BufferState:
 
     frames: jax.Array
     frame_count: jax.Array
+    last_frame: jax.Array
     obs_frames: jax.Array
     action: jax.Array
     reward: jax.Array
@@ -240,6 +245,7 @@ def init(
     return BufferState(
         frames=jnp.zeros((num_envs, frame_slots, *frame_shape), obs.dtype),
         frame_count=per_env,
+        last_frame=jnp.zeros((num_envs, *frame_shape), obs.dtype),
         obs_frames=jnp.zeros((num_envs, slots, *stack_shape), jnp.int32),
         action=_zero_rows(example.action, num_envs, slots),
         reward=_zero_rows(example.reward, num_envs, slots),
@@ -256,11 +262,8 @@ def init(
 
 def _episode_starts(state: BufferState, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Which streams start an episode with this step (bool ``[E]``), and its episode ids."""
-    _, frame_slots = _slots(state)
-    streams = jnp.arange(state.frame_count.shape[0])
-    last = state.frames[streams, (state.frame_count - 1) % frame_slots]
     newest = obs[:, -1] if _stacked(state) else obs
-    continues = jnp.all((newest == last).reshape(newest.shape[0], -1), axis=1)
+    continues = jnp.all((newest == state.last_frame).reshape(newest.shape[0], -1), axis=1)
     running = state.current_step > 0
     # A running episode whose obs is not the last stored frame was cut without a flag (envs
     # reset on resume): open a new episode rather than stitch frames across the break.
@@ -282,15 +285,15 @@ def _write_frames(
         batch.obs[:, -1] if stacked else batch.obs
     )
     obs_index = count - 1 + starts
-    frames = frames.at[streams, (obs_index + 1) % frame_slots].set(
-        batch.next_obs[:, -1] if stacked else batch.next_obs
-    )
+    newest = batch.next_obs[:, -1] if stacked else batch.next_obs
+    frames = frames.at[streams, (obs_index + 1) % frame_slots].set(newest)
     previous = state.obs_frames[:, (state.step_count - 1) % slots]
     # At a start every stack slot repeats the first frame, as FrameStack pads.
     fresh = jnp.broadcast_to(obs_index[:, None], previous.shape) if stacked else obs_index
     start_rows = start[:, None] if stacked else start
     obs_frames = jnp.where(start_rows, fresh, _push(previous, obs_index))
-    return state.replace(frames=frames, frame_count=count + 1 + starts), obs_frames
+    state = state.replace(frames=frames, frame_count=count + 1 + starts, last_frame=newest)
+    return state, obs_frames
 
 
 def add(state: BufferState, batch: Transition) -> BufferState:

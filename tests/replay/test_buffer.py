@@ -369,3 +369,19 @@ def test_init_rejects_batched_example_and_add_rejects_wrong_env_count():
 def test_make_buffer_validates():
     with pytest.raises(ValueError, match="min_size"):
         make_buffer(capacity=4, sample_batch_size=2, min_size=5)
+
+
+@pytest.mark.parametrize("stack", [1, 3])
+def test_add_writes_the_frame_ring_in_place(stack):
+    """No ``copy`` of the frame ring in the compiled, donated ``add``: reading ``frames``
+    inside ``add`` made XLA:CPU copy the whole ring on every step (50 ms per step at Kuka
+    size), which the ``last_frame`` field avoids."""
+    frame = (7, 9, 3)
+    obs = np.zeros((stack, *frame) if stack > 1 else frame, np.uint8)
+    example = Transition(obs, np.zeros(2, np.float32), np.float32(0), obs, False, False)
+    state = jax.tree.map(jnp.copy, init(example, capacity=50, num_envs=2))
+    batch = jax.tree.map(lambda x: jnp.stack([jnp.asarray(x)] * 2), example)
+    hlo = jax.jit(add, donate_argnums=0).lower(state, batch).compile().as_text()
+    ring = "u8[" + ",".join(map(str, state.frames.shape)) + "]"
+    copies = [line for line in hlo.splitlines() if " copy(" in line and ring in line]
+    assert not copies, copies
