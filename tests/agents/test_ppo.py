@@ -226,7 +226,8 @@ def test_act_shapes_bounds_and_deterministic_mode():
 # ---- learning ------------------------------------------------------------------------------
 
 REACH_ENVS, REACH_STEPS, REACH_SEASONS = 32, 16, 100
-# Random actions succeed in about 8 % of episodes; measured 0.26 with this seed (see report).
+# Scored on the default ImageReach (step 0.15): uniform random actions succeed in 9.5 % of
+# episodes there (400 episodes). Measured 0.26 with this seed.
 PPO_REACH_THRESHOLD = 0.2
 
 
