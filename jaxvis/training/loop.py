@@ -80,7 +80,7 @@ def metric_columns(algo: str) -> tuple[str, ...]:
     return (*BASE_COLUMNS, *LOSS_COLUMNS[algo], *TAIL_COLUMNS)
 
 
-def make_env(config: RunConfig, evaluation: bool = False):
+def make_env(config: RunConfig):
     """The ``S * E`` sub-envs: float32 vectors, actions in [-1, 1] (``envs.spaces``), frame
     stacks when the network stacks."""
     stack = config.agent.network.frame_stack
@@ -114,7 +114,8 @@ class Trainer:
 
     def __post_init__(self) -> None:
         cfg = self.config
-        self.env, self.eval_env = make_env(cfg), make_env(cfg, evaluation=True)
+        # Validation gets its own envs of the same kind (seeded apart at reset).
+        self.env, self.eval_env = make_env(cfg), make_env(cfg)
         self.her = parse_her(cfg.her)
         obs_space = agent_obs_space(self.env.single_observation_space, self.her is not None)
         self.agent = MAKERS[cfg.algo](cfg.agent, obs_space, self.env.single_action_space)
