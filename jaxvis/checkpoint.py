@@ -84,18 +84,23 @@ class Checkpointer:
         """Every finalised step, oldest first."""
         return sorted(self._manager.all_steps())
 
-    def restore(self, target_like: Any) -> tuple[int, Any, dict[str, Any]]:
-        """``(step, state, meta)`` of the newest step that restores into ``target_like``.
+    def restore(self, target_like: Any, step: int | None = None) -> tuple[int, Any, dict[str, Any]]:
+        """``(step, state, meta)`` of the newest step that restores into ``target_like``, or
+        of ``step`` alone when it is given.
 
-        A step that fails to load (truncated or missing files) is skipped for the previous
-        one; once an older step restores, each skipped step is reported with a
-        ``UserWarning`` and moved aside to ``<directory>/corrupt-<step>``.
+        Without ``step``, a step that fails to load (truncated or missing files) is skipped
+        for the previous one; once an older step restores, each skipped step is reported
+        with a ``UserWarning`` and moved aside to ``<directory>/corrupt-<step>``. A given
+        ``step`` that fails to load raises instead (nothing is moved aside).
 
         Raises:
-            FileNotFoundError: no step restores (the last error is chained).
-            CheckpointFormatError: the newest readable step has another ``FORMAT_VERSION``.
+            FileNotFoundError: no step restores, or ``step`` is not a finalised step or does
+                not restore (the last error is chained).
+            CheckpointFormatError: the step read has another ``FORMAT_VERSION``.
         """
         self.wait()
+        if step is not None:
+            return self._restore_given(step, target_like)
         error: Exception | None = None
         damaged: list[tuple[int, Exception]] = []
         for step in reversed(self.all_steps()):
@@ -111,6 +116,21 @@ class Checkpointer:
                 self._set_aside(bad_step, bad_error)
             return step, state, meta
         raise FileNotFoundError(f"no restorable checkpoint in {self.directory}") from error
+
+    def _restore_given(self, step: int, target_like: Any) -> tuple[int, Any, dict[str, Any]]:
+        steps = self.all_steps()
+        if step not in steps:
+            raise FileNotFoundError(
+                f"step={step!r} is not a checkpoint in {self.directory}; allowed: {steps}"
+            )
+        try:
+            state, meta = self._restore_step(step, target_like)
+        except (OSError, ValueError, KeyError, RuntimeError) as caught:
+            raise FileNotFoundError(
+                f"checkpoint step {step} in {self.directory} does not restore"
+            ) from caught
+        _check_format(step, meta)
+        return step, state, meta
 
     def _step_dir(self, step: int) -> Path:
         return self.directory / str(step)

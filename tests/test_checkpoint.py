@@ -109,6 +109,22 @@ def test_latest_step_and_max_to_keep(tmp_path):
         assert again.latest_step() == 3
 
 
+def test_restore_a_given_step(tmp_path):
+    with Checkpointer(tmp_path) as checkpointer:
+        for step in (1, 2, 3):
+            checkpointer.save(step, make_state(step), {"season": step})
+        step, restored, meta = checkpointer.restore(target(), step=2)
+        assert (step, meta["season"]) == (2, 2)
+        assert_states_equal(restored, make_state(2))
+        with pytest.raises(FileNotFoundError, match=r"step=5 .*allowed: \[1, 2, 3\]"):
+            checkpointer.restore(target(), step=5)
+        # A damaged given step raises; it is not skipped for another nor moved aside.
+        _flip_a_byte(tmp_path / "2")
+        with pytest.raises(FileNotFoundError, match="step 2"):
+            checkpointer.restore(target(), step=2)
+        assert checkpointer.all_steps() == [1, 2, 3]
+
+
 def test_no_checkpoint_raises(tmp_path):
     with Checkpointer(tmp_path) as checkpointer, pytest.raises(FileNotFoundError):
         checkpointer.restore(target())

@@ -28,7 +28,7 @@ from jaxvis.envs.spaces import adapter_wrappers
 from jaxvis.envs.vector import make_vector_env
 from jaxvis.envs.wrappers import FrameStack
 from jaxvis.logging import ConsoleProgress, MetricsCSV, TensorBoardWriter
-from jaxvis.replay.her import parse_her, success_init
+from jaxvis.replay.her import HERConfig, parse_her, success_init
 from jaxvis.training.collect import Collector, EpisodeStats, act_and_split
 from jaxvis.training.config import RunConfig
 from jaxvis.training.evaluation import deterministic_act, evaluate
@@ -80,15 +80,24 @@ def metric_columns(algo: str) -> tuple[str, ...]:
     return (*BASE_COLUMNS, *LOSS_COLUMNS[algo], *TAIL_COLUMNS)
 
 
-def make_env(config: RunConfig):
-    """The ``S * E`` sub-envs: float32 vectors, actions in [-1, 1] (``envs.spaces``), frame
-    stacks when the network stacks."""
+def env_wrappers(config: RunConfig) -> tuple:
+    """The wrappers every sub-env gets: float32 vectors, actions in [-1, 1]
+    (``envs.spaces``), and a frame stack when the network stacks."""
     stack = config.agent.network.frame_stack
     wrappers = adapter_wrappers(config.env)
     if stack > 1:
         wrappers = (*wrappers, functools.partial(FrameStack, num_stack=stack))
+    return wrappers
+
+
+def make_env(config: RunConfig):
+    """The ``S * E`` sub-envs, wrapped by :func:`env_wrappers`."""
     return make_vector_env(
-        config.env, config.seeds, config.envs_per_seed, workers=config.workers, wrappers=wrappers
+        config.env,
+        config.seeds,
+        config.envs_per_seed,
+        workers=config.workers,
+        wrappers=env_wrappers(config),
     )
 
 
@@ -128,18 +137,10 @@ class Trainer:
         self.stop_signal: int | None = None
 
     def initial_state(self) -> LearnerState:
-        cfg = self.config
-        keys = jax.random.split(jax.random.key(cfg.seed), 2 * cfg.seeds)
-        agent = over_seeds(self.agent.init, cfg.seed_path)(keys[: cfg.seeds])
-        example = _example_transition(self.env)
-        buffer = jax.vmap(lambda _: self.learner.init_buffer(example, cfg.envs_per_seed))(
-            np.arange(cfg.seeds)
+        example = example_transition(
+            self.env.single_observation_space, self.env.single_action_space
         )
-        success = {}
-        if self.her is not None:
-            store = success_init(example.obs.shape, self.her.success_capacity)
-            success = jax.tree.map(lambda x: jnp.stack([x] * cfg.seeds), store)
-        return LearnerState(agent=agent, buffer=buffer, success=success, key=keys[cfg.seeds :])
+        return initial_learner_state(self.config, self.agent, self.learner, example, self.her)
 
     def restore(self) -> LearnerState:
         """The latest complete checkpoint (falling back past a corrupt one)."""
@@ -258,6 +259,31 @@ class Trainer:
         self.eval_env.close()
 
 
+def initial_learner_state(
+    config: RunConfig, agent: Any, learner: Any, example: Transition, her: HERConfig | None
+) -> LearnerState:
+    """The fresh seed-stacked ``[S]`` learner state of a run (also the ``jax.eval_shape``
+    target a checkpoint restores into).
+
+    Args:
+        config: the run config (seed, seeds, envs per seed, seed path).
+        agent: the agent built for the run (``MAKERS[algo]``).
+        learner: its learner (``LEARNERS[algo]``), which sizes the replay buffer.
+        example: one transition of the env's plain observations (:func:`example_transition`).
+        her: the parsed HER config, or None without HER.
+    """
+    keys = jax.random.split(jax.random.key(config.seed), 2 * config.seeds)
+    agent_state = over_seeds(agent.init, config.seed_path)(keys[: config.seeds])
+    buffer = jax.vmap(lambda _: learner.init_buffer(example, config.envs_per_seed))(
+        np.arange(config.seeds)
+    )
+    success = {}
+    if her is not None:
+        store = success_init(example.obs.shape, her.success_capacity)
+        success = jax.tree.map(lambda x: jnp.stack([x] * config.seeds), store)
+    return LearnerState(agent=agent_state, buffer=buffer, success=success, key=keys[config.seeds :])
+
+
 def agent_obs_space(space: gymnasium.spaces.Box, goals: bool) -> gymnasium.spaces.Box:
     """The env's observation space, or (state, goal) pairs of it for HER."""
     if not goals:
@@ -271,10 +297,12 @@ def _act_keys(state: LearnerState) -> jax.Array:
     return jax.vmap(lambda k: jax.random.fold_in(k, 1))(state.key)
 
 
-def _example_transition(env) -> Transition:
-    """One zero transition of the env's spaces (shapes and dtypes for the buffers)."""
-    obs = np.zeros(env.single_observation_space.shape, env.single_observation_space.dtype)
-    action = np.zeros(env.single_action_space.shape, np.float32)
+def example_transition(
+    obs_space: gymnasium.spaces.Box, action_space: gymnasium.spaces.Box
+) -> Transition:
+    """One zero transition of one env's spaces (shapes and dtypes for the buffers)."""
+    obs = np.zeros(obs_space.shape, obs_space.dtype)
+    action = np.zeros(action_space.shape, np.float32)
     return Transition(obs, action, np.float32(0), obs, np.bool_(False), np.bool_(False))
 
 

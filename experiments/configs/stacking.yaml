@@ -1,0 +1,12 @@
+# Paper Fig. 9: frame stacks on IPG+HER future, Kuka, alone and with attention (Luong-0, the
+# figure's setting) and the CNN-LSTM torso.
+name: stacking-kuka
+description: stack 1 vs 7, with and without attention and LSTM, IPG+HER future (paper Fig. 9)
+base: {env: kuka, algo: ipg, her: future, seeds: 5, seasons: 35}
+points:
+  - {name: stack1, stack: 1}
+  - {name: stack7, stack: 7}
+  - {name: stack1-luong0, stack: 1, attention: luong, arch: 0}
+  - {name: stack7-luong0, stack: 7, attention: luong, arch: 0}
+  - {name: stack7-lstm, stack: 7, lstm: true}
+  - {name: stack7-luong0-lstm, stack: 7, attention: luong, arch: 0, lstm: true}

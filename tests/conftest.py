@@ -1,0 +1,49 @@
+"""Shared fixtures: tiny real training runs that several script tests read."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY_RUN = [
+    *("--algo", "ipg", "--env", "reach", "--season-steps", "32"),
+    *("--eval-episodes", "2", "--workers", "1", "--set", "agent.num_epochs=1"),
+    *("--set", "agent.replay_batch_size=8", "--set", "agent.network.conv_filters=[4,4,4]"),
+    *("--set", "agent.network.torso_hidden=[16,16,16]"),
+]
+# The runs only feed script tests (plots, maps), so XLA may skip most optimisations: ~30 % less compile CPU.
+FAST_COMPILE = {**os.environ, "JAX_DISABLE_MOST_OPTIMIZATIONS": "1"}
+
+
+@pytest.fixture(scope="session")
+def tiny_runs(tmp_path_factory) -> dict[str, Path]:
+    """A plain 2-seed, 3-season run and a 3-seed, 2-season luong arch-1 run, trained side by
+    side (different seed and season counts on purpose)."""
+    root = tmp_path_factory.mktemp("runs")
+    extras = {
+        "plain": ["--seeds", "2", "--seasons", "3"],
+        "luong": ["--seeds", "3", "--seasons", "2", "--attention", "luong", "--arch", "1"],
+    }
+    with contextlib.ExitStack() as stack:
+        # Log files, not pipes: a full pipe would block one run while we wait on the other.
+        logs = {name: stack.enter_context(open(root / f"{name}.log", "w")) for name in extras}
+        processes = {
+            name: subprocess.Popen(
+                [sys.executable, str(ROOT / "experiments" / "run.py"), *TINY_RUN, *extra]
+                + ["--out", str(root / name)],
+                stdout=logs[name],
+                stderr=subprocess.STDOUT,
+                env=FAST_COMPILE,
+            )
+            for name, extra in extras.items()
+        }
+        codes = {name: process.wait(timeout=300) for name, process in processes.items()}
+    for name, code in codes.items():
+        assert code == 0, (root / f"{name}.log").read_text()[-3000:]
+    return {name: root / name for name in extras}

@@ -1,0 +1,64 @@
+"""experiments/visualize.py on a tiny real attention run: maps.png, episodes.gif, bad input."""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SCRIPT = REPO / "experiments" / "visualize.py"
+spec = importlib.util.spec_from_file_location("visualize", SCRIPT)
+visualize = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(visualize)
+
+PNG_MAGIC, GIF_MAGIC = b"\x89PNG\r\n\x1a\n", (b"GIF87a", b"GIF89a")
+
+
+@pytest.fixture(scope="module")
+def run_dir(tiny_runs) -> Path:
+    """The tiny luong arch-1 run (3 seeds, 2 seasons: checkpoints 1 and 2)."""
+    return tiny_runs["luong"]
+
+
+def _assert_outputs(out: Path) -> None:
+    assert (out / "maps.png").read_bytes()[:8] == PNG_MAGIC
+    assert (out / "episodes.gif").read_bytes()[:6] in GIF_MAGIC
+
+
+def test_script_writes_maps_and_gif_into_the_run(run_dir):
+    command = [sys.executable, str(SCRIPT), str(run_dir), "--frames", "2", "--episodes", "1"]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    out = run_dir / "visualize"
+    # pybullet prints its own lines to stdout too.
+    lines = done.stdout.splitlines()
+    assert str(out / "maps.png") in lines and str(out / "episodes.gif") in lines
+    _assert_outputs(out)
+
+
+def test_a_checkpoint_step_directory(run_dir, tmp_path, capsys):
+    step_dir = run_dir / "checkpoints" / "1"
+    argv = [str(step_dir), "--frames", "1", "--episodes", "1", "--out", str(tmp_path)]
+    assert visualize.main(argv) == 0
+    assert str(tmp_path / "maps.png") in capsys.readouterr().out
+    _assert_outputs(tmp_path)
+
+
+def test_bad_paths_and_seed_index_exit_2(run_dir, tmp_path, capsys):
+    assert visualize.main([str(tmp_path)]) == 2
+    assert "visualize.py: error:" in capsys.readouterr().err
+    assert visualize.main([str(run_dir / "checkpoints" / "7")]) == 2
+    assert "step=7" in capsys.readouterr().err
+    assert visualize.main([str(run_dir), "--seed-index", "3"]) == 2
+    assert "--seed-index=3 is not allowed" in capsys.readouterr().err
+
+
+def test_frames_below_one_exit_2(run_dir, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        visualize.main([str(run_dir), "--frames", "0"])
+    assert exit_info.value.code == 2
+    assert "visualize.py: error: --frames=0 is not allowed" in capsys.readouterr().err
