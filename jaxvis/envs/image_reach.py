@@ -6,6 +6,12 @@ discs, so sub-pixel moves change the image. The reward is sparse: 1.0 on reachin
 which ends the episode. The straight-to-target policy (``optimal_action``) reaches it in at
 most ``ceil(1 / step_size)`` = 7 steps by default, well within the 20-step limit; uniform
 random actions succeed in about 8 % of episodes.
+
+``goal_cue=True`` (id ``jaxvis/ImageReachGoal-v0``) makes the paper's HER goal meaningful here:
+HER takes an episode's initial observation as its desired goal (SPEC §5), so the reset
+observation shows the dot already on the target, i.e. the goal image, while the dot's real
+start stays hidden until the first step's observation. The first action is thus taken
+without seeing the dot; everything else is unchanged.
 """
 
 from __future__ import annotations
@@ -55,6 +61,7 @@ class ImageReachEnv(gym.Env):
         dot_radius: float = 0.06,
         min_start_distance: float = 0.4,
         max_steps: int = 20,
+        goal_cue: bool = False,
     ) -> None:
         """Args:
         render_mode: None or "rgb_array" (the observation upscaled 16x).
@@ -64,6 +71,7 @@ class ImageReachEnv(gym.Env):
         dot_radius: radius of the drawn dot.
         min_start_distance: least dot-target distance at reset (> success_radius).
         max_steps: steps before truncation.
+        goal_cue: the reset observation shows the dot on the target (module docstring).
         """
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
@@ -75,6 +83,7 @@ class ImageReachEnv(gym.Env):
         self.size, self.step_size, self.max_steps = size, step_size, max_steps
         self.success_radius, self.dot_radius = success_radius, dot_radius
         self.min_start_distance = min_start_distance
+        self.goal_cue = goal_cue
         self.observation_space = spaces.Box(0, 255, (size, size, 3), np.uint8)
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         # Pixel-centre coordinates in pixels, [1, size] and [size, 1], broadcast by the drawing.
@@ -95,7 +104,7 @@ class ImageReachEnv(gym.Env):
         self._dot = self.np_random.uniform(0.0, 1.0, 2)
         while self._distance() < self.min_start_distance:
             self._dot = self.np_random.uniform(0.0, 1.0, 2)
-        return self._image(), self._info()
+        return self._image(self._target if self.goal_cue else self._dot), self._info()
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Moves the dot by ``step_size * clip(action)`` [2] and scores the new position."""
@@ -124,13 +133,15 @@ class ImageReachEnv(gym.Env):
         distance = self._distance()
         return {"distance": distance, "is_success": distance < self.success_radius}
 
-    def _image(self) -> np.ndarray:
-        """Background, then the target disc, then the dot disc on top: uint8 [size, size, 3]."""
+    def _image(self, dot: np.ndarray | None = None) -> np.ndarray:
+        """Background, then the target disc, then the dot disc (at ``dot``, default the
+        dot's position) on top: uint8 [size, size, 3]."""
+        dot_position = self._dot if dot is None else dot
         scale = self.size  # arena units -> pixels
         target = _disc_coverage(
             self._target * scale, self.success_radius * scale, self._xs, self._ys
         )
-        dot = _disc_coverage(self._dot * scale, self.dot_radius * scale, self._xs, self._ys)
+        dot = _disc_coverage(dot_position * scale, self.dot_radius * scale, self._xs, self._ys)
         image = BACKGROUND + (TARGET_COLOUR - BACKGROUND) * target
         image += (DOT_COLOUR - image) * dot
         return np.rint(image).astype(np.uint8)

@@ -16,6 +16,8 @@ ENV_SPECS: dict[str, tuple[str, dict]] = {
     "jaxvis/RacecarZED-v0": ("jaxvis.envs.racecar:RacecarZEDEnv", {}),
     "jaxvis/RacecarZED40-v0": ("jaxvis.envs.racecar:make_racecar40", {}),
     "jaxvis/ImageReach-v0": ("jaxvis.envs.image_reach:ImageReachEnv", {}),
+    # The reset observation is the goal image, the desired goal HER takes (SPEC §5).
+    "jaxvis/ImageReachGoal-v0": ("jaxvis.envs.image_reach:ImageReachEnv", {"goal_cue": True}),
 }
 
 

@@ -50,6 +50,7 @@ ENV_ALIASES = {
     "racecar": "jaxvis/RacecarZED40-v0",
     "racecar-raw": "jaxvis/RacecarZED-v0",
     "reach": "jaxvis/ImageReach-v0",
+    "reach-goal": "jaxvis/ImageReachGoal-v0",
 }
 # Marks a config.json as written by jaxvis (``--resume`` refuses anything else).
 CONFIG_FORMAT = "jaxvis.RunConfig/1"

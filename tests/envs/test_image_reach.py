@@ -71,3 +71,26 @@ def test_dot_stays_in_arena_and_render_upscales():
     np.testing.assert_array_equal(env._dot, [1.0, 0.0])
     frame = env.render()
     assert frame.shape == (256, 256, 3) and frame.dtype == np.uint8
+
+
+def test_goal_cue_shows_the_dot_on_the_target_at_reset_only():
+    cued, plain = ImageReachEnv(goal_cue=True), ImageReachEnv()
+    cue, info = cued.reset(seed=3)
+    start, plain_info = plain.reset(seed=3)
+    assert info == plain_info  # same episode: the real dot starts where the plain one does
+    target = cued._target.copy()
+    plain._dot = target  # the plain env's image with its dot moved onto the target
+    np.testing.assert_array_equal(cue, plain._image())
+    assert not np.array_equal(cue, start)
+    action = np.array([0.5, -0.5], np.float32)
+    obs, *_ = cued.step(action)
+    plain.reset(seed=3)
+    expected, *_ = plain.step(action)
+    np.testing.assert_array_equal(obs, expected)  # from the first step on, the plain env's
+    # The goal image is what reaching looks like: the optimal policy ends within reach of it.
+    cued.reset(seed=4)
+    while True:
+        obs, reward, terminated, truncated, _ = cued.step(cued.optimal_action())
+        if terminated or truncated:
+            break
+    assert terminated and reward == 1.0

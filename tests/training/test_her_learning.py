@@ -1,0 +1,94 @@
+"""IPG+HER learns the cheap image task where HER's desired goal means something.
+
+On ``jaxvis/ImageReachGoal-v0`` the reset observation shows the dot on the target, so the
+paper's desired goal (the episode's initial observation, SPEC §5) is the goal image. The test
+drives the harness's own pieces (``Collector`` with goal pairs, ``IPGLearner`` with HER
+``future`` batches, ``evaluate``) without the CSV/checkpoint shell of ``Trainer``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+
+import jax
+import pytest
+
+from jaxvis.agents import IPGConfig, make_ipg
+from jaxvis.envs.vector import make_vector_env
+from jaxvis.networks import NetworkConfig
+from jaxvis.replay.her import parse_her
+from jaxvis.training.collect import Collector, act_and_split
+from jaxvis.training.config import RunConfig
+from jaxvis.training.evaluation import deterministic_act, evaluate
+from jaxvis.training.learners import IPGLearner
+from jaxvis.training.loop import agent_obs_space, example_transition, initial_learner_state
+from jaxvis.training.seeds import over_seeds
+
+GOAL_REACH = "jaxvis/ImageReachGoal-v0"
+ENVS, STEPS, SEASONS, EVAL_EPISODES = 32, 16, 100, 200
+# Pixel distances between 16x16 ImageReach frames: 0 for the same image, 0.4-0.5 for a dot
+# moved by 0.02 of the arena, >= 0.88 once the dots no longer overlap; so h = 0.6 means "the
+# same image", where the default h = 0.3 (tuned for 48x48 Kuka frames) would too.
+THRESHOLD_H = 0.6
+# Measured on this 2-core machine (200 evaluation episodes): 0.175 after 100 seasons (51 200
+# env steps, 124 s with the CPU shared), 0.22 after 200. Plain IPG (no goal input, no HER)
+# on the same env and budget: 0.25 after 100, 0.23-0.28 up to 200. Uniform random actions
+# succeed in 9.5 % on the default step size (400 episodes). So HER is slower than plain IPG
+# here; the test guards that the goal-conditioned HER path learns at all.
+SUCCESS_THRESHOLD = 0.13
+
+
+def small_ipg(goal_conditioned: bool) -> IPGConfig:
+    network = NetworkConfig(
+        num_q=1,
+        conv_filters=(8, 8, 8),
+        torso_hidden=(32, 32),
+        actor_hidden=(32,),
+        value_hidden=(32,),
+        q_state_hidden=(16,),
+        q_action_hidden=(16,),
+        q_hidden=(32,),
+        log_std_init=-0.5,
+        goal_conditioned=goal_conditioned,
+    )
+    return IPGConfig(
+        network=network,
+        season_steps=ENVS * STEPS,
+        num_epochs=4,
+        num_minibatches=4,
+        replay_batch_size=64,
+        learning_rate=1e-3,
+        gamma=0.9,
+        gae_lambda=0.9,
+    )
+
+
+@pytest.mark.slow
+def test_ipg_her_future_learns_image_reach_with_a_goal_image():
+    her = dataclasses.replace(parse_her("future"), threshold=THRESHOLD_H)
+    # Trained with step 0.3 (more successes early), scored on the default 0.15.
+    env = make_vector_env(GOAL_REACH, 1, ENVS, workers=1, env_kwargs={"step_size": 0.3})
+    eval_env = make_vector_env(GOAL_REACH, 1, 10, workers=1)
+    config = small_ipg(goal_conditioned=True)
+    run = RunConfig(algo="ipg", her="future", env=GOAL_REACH, envs_per_seed=ENVS,
+                    season_steps=ENVS * STEPS, agent=config)  # fmt: skip
+    spaces = env.single_observation_space, env.single_action_space
+    agent = make_ipg(config, agent_obs_space(spaces[0], goals=True), spaces[1])
+    learner = IPGLearner(agent, "sequential", "auto", her)
+    state = initial_learner_state(run, agent, learner, example_transition(*spaces), her)
+    collector = Collector(env, over_seeds(functools.partial(act_and_split, agent)), 1, goals=True)
+    keys = jax.vmap(lambda k: jax.random.fold_in(k, 1))(state.key)
+    start = time.perf_counter()
+    try:
+        for season in range(SEASONS):
+            rows, keys, _ = collector.collect(state.agent, keys, STEPS, seed=1000 * season)
+            state, _ = learner.season_update(state, rows, {})
+        act = over_seeds(functools.partial(deterministic_act, agent))
+        (rate,), _ = evaluate(eval_env, act, state.agent, 1, EVAL_EPISODES, 10_000, goals=True)
+    finally:
+        env.close()
+        eval_env.close()
+    print(f"IPG+HER ImageReachGoal: success {rate:.3f} after {time.perf_counter() - start:.0f} s")
+    assert rate >= SUCCESS_THRESHOLD
