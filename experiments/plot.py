@@ -118,11 +118,12 @@ def results_table(runs: list[Run], last: int, reps: int) -> list[str]:
     """Markdown lines: one row per run with the final validation and training scores."""
     lines = [
         f"Final validation = mean `val_score` of the last {last} seasons per seed; training"
-        " success = the last season's `mean_season_score`; CIs: 95 % stratified bootstrap of"
-        f" the mean across seeds ({reps} resamples).",
+        " cumulative = the last season's `mean_season_score` (the mean season score over all"
+        " seasons: on Kuka the training success rate the paper reports); CIs: 95 % stratified"
+        f" bootstrap of the mean across seeds ({reps} resamples).",
         "",
         "| run | env | seeds | seasons | final val mean | final val IQM | final val 95 % CI"
-        " | train success mean | train success IQM | train success 95 % CI |",
+        " | train cumulative mean | train cumulative IQM | train cumulative 95 % CI |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for run in runs:

@@ -11,10 +11,38 @@ from collections.abc import Callable
 import jax
 import numpy as np
 
+from jaxvis.agents import IPGConfig
 from jaxvis.envs.vector import make_vector_env, next_observations
+from jaxvis.networks import NetworkConfig
 from jaxvis.types import Transition
 
 REACH = "jaxvis/ImageReach-v0"
+
+
+def reach_ipg_config(num_envs: int, steps: int, epochs: int, replay_batch: int, **network):
+    """The IPG settings that learn ImageReach in about a minute: small widths, gamma 0.9,
+    seasons of ``num_envs * steps``; ``network`` overrides NetworkConfig fields."""
+    widths = dict(
+        num_q=1,
+        conv_filters=(8, 8, 8),
+        torso_hidden=(32, 32),
+        actor_hidden=(32,),
+        value_hidden=(32,),
+        q_state_hidden=(16,),
+        q_action_hidden=(16,),
+        q_hidden=(32,),
+        log_std_init=-0.5,
+    )
+    return IPGConfig(
+        network=NetworkConfig(**{**widths, **network}),
+        season_steps=num_envs * steps,
+        num_epochs=epochs,
+        num_minibatches=4,
+        replay_batch_size=replay_batch,
+        learning_rate=1e-3,
+        gamma=0.9,
+        gae_lambda=0.9,
+    )
 
 
 def make_reach_env(num_envs: int, env_kwargs: dict | None = None):

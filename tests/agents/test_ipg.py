@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from probe import Collector, make_reach_env, success_rate
+from probe import Collector, make_reach_env, reach_ipg_config, success_rate
 
 from jaxvis import replay
 from jaxvis.agents.ipg import IPGBatch, IPGConfig, ipg_critic_loss, ipg_policy_loss, make_ipg
@@ -271,26 +271,7 @@ def replay_functions(example: Transition):
 def test_ipg_learns_image_reach():
     """Budget: 100 seasons of 32 envs x 16 steps (51 200 env steps), about 60 s of CPU."""
     env = make_reach_env(REACH_ENVS, {"step_size": 0.3})
-    network = small_network(
-        conv_filters=(8, 8, 8),
-        torso_hidden=(32, 32),
-        actor_hidden=(32,),
-        value_hidden=(32,),
-        q_state_hidden=(16,),
-        q_action_hidden=(16,),
-        q_hidden=(32,),
-        log_std_init=-0.5,
-    )
-    config = IPGConfig(
-        network=network,
-        season_steps=REACH_ENVS * REACH_STEPS,
-        num_epochs=REACH_EPOCHS,
-        num_minibatches=4,
-        replay_batch_size=REACH_REPLAY,
-        learning_rate=1e-3,
-        gamma=0.9,
-        gae_lambda=0.9,
-    )
+    config = reach_ipg_config(REACH_ENVS, REACH_STEPS, REACH_EPOCHS, REACH_REPLAY)
     agent = make_ipg(config, env.single_observation_space, env.single_action_space)
     key, init_key = jax.random.split(jax.random.key(0))
     state = agent.init(init_key)

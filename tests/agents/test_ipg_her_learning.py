@@ -14,10 +14,10 @@ import time
 
 import jax
 import pytest
+from probe import reach_ipg_config
 
-from jaxvis.agents import IPGConfig, make_ipg
+from jaxvis.agents import make_ipg
 from jaxvis.envs.vector import make_vector_env
-from jaxvis.networks import NetworkConfig
 from jaxvis.replay.her import parse_her
 from jaxvis.training.collect import Collector, act_and_split
 from jaxvis.training.config import RunConfig
@@ -40,38 +40,13 @@ THRESHOLD_H = 0.6
 SUCCESS_THRESHOLD = 0.13
 
 
-def small_ipg(goal_conditioned: bool) -> IPGConfig:
-    network = NetworkConfig(
-        num_q=1,
-        conv_filters=(8, 8, 8),
-        torso_hidden=(32, 32),
-        actor_hidden=(32,),
-        value_hidden=(32,),
-        q_state_hidden=(16,),
-        q_action_hidden=(16,),
-        q_hidden=(32,),
-        log_std_init=-0.5,
-        goal_conditioned=goal_conditioned,
-    )
-    return IPGConfig(
-        network=network,
-        season_steps=ENVS * STEPS,
-        num_epochs=4,
-        num_minibatches=4,
-        replay_batch_size=64,
-        learning_rate=1e-3,
-        gamma=0.9,
-        gae_lambda=0.9,
-    )
-
-
 @pytest.mark.slow
 def test_ipg_her_future_learns_image_reach_with_a_goal_image():
     her = dataclasses.replace(parse_her("future"), threshold=THRESHOLD_H)
     # Trained with step 0.3 (more successes early), scored on the default 0.15.
     env = make_vector_env(GOAL_REACH, 1, ENVS, workers=1, env_kwargs={"step_size": 0.3})
     eval_env = make_vector_env(GOAL_REACH, 1, 10, workers=1)
-    config = small_ipg(goal_conditioned=True)
+    config = reach_ipg_config(ENVS, STEPS, epochs=4, replay_batch=64, goal_conditioned=True)
     run = RunConfig(algo="ipg", her="future", env=GOAL_REACH, envs_per_seed=ENVS,
                     season_steps=ENVS * STEPS, agent=config)  # fmt: skip
     spaces = env.single_observation_space, env.single_action_space
