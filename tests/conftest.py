@@ -17,7 +17,8 @@ TINY_RUN = [
     *("--set", "agent.replay_batch_size=8", "--set", "agent.network.conv_filters=[4,4,4]"),
     *("--set", "agent.network.torso_hidden=[16,16,16]"),
 ]
-# The runs only feed script tests (plots, maps), so XLA may skip most optimisations: ~30 % less compile CPU.
+# The runs only feed script tests (plots, maps), so XLA may skip most optimisations (about
+# 30 % less compile CPU).
 FAST_COMPILE = {**os.environ, "JAX_DISABLE_MOST_OPTIMIZATIONS": "1"}
 
 

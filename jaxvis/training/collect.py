@@ -6,6 +6,13 @@ the last step of each env in a collection is marked ``truncated`` (an episode th
 short, which bootstraps like a time limit). Episodes therefore never straddle a season, so a
 run resumed from a season checkpoint (which cannot hold the simulators' state) continues
 exactly like an uninterrupted one.
+
+Env ``e``'s action at its step ``t`` is drawn with the key ``fold_in(fold_in(k_s, e), t)`` of
+its seed's collection key ``k_s`` alone. So with a policy that stays fixed during the season
+(PPO, IPG), an env's trajectory depends only on its reset seed and its own draws, never on
+which other envs were stepped with it, and :meth:`Collector.collect_ready_first` (each env
+stepped as soon as its last step is done, no lockstep waiting for the slowest) returns the
+very rows of :meth:`Collector.collect`.
 """
 
 from __future__ import annotations
@@ -15,23 +22,28 @@ from collections.abc import Callable
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from jaxvis.envs.vector import flatten_seeds, next_observations, unflatten_seeds
 from jaxvis.types import Transition
 
-# act(states [S], obs [S, E, ...], keys [S]) -> (actions [S, E, A], keys [S])
-ActFn = Callable[[Any, np.ndarray, jax.Array], tuple[jax.Array, jax.Array]]
+# act(states [S], obs [S, E, ...], keys [S], env steps [S, E]) -> actions [S, E, A]
+ActFn = Callable[[Any, np.ndarray, jax.Array, np.ndarray], jax.Array]
 # Called after every env step with the rows and episodes so far in this collection; returns
 # the states to act with from then on (SAC updates during the season).
 StepHook = Callable[[list[Transition], "EpisodeStats"], Any]
 
 
-def act_and_split(agent: Any, state: Any, obs: jax.Array, key: jax.Array):
-    """Per seed: a stochastic action ``[E, A]`` and the next key (one jitted call per step)."""
-    key, act_key = jax.random.split(key)
-    action, _ = agent.act(state, obs, act_key)
-    return action, key
+def act_per_env(agent: Any, state: Any, obs: jax.Array, key: jax.Array, steps: jax.Array):
+    """Per seed: stochastic actions ``[E, A]`` for obs ``[E, ...]``, env ``e``'s drawn with
+    ``fold_in(fold_in(key, e), steps[e])`` (module docstring)."""
+
+    def one_env(o: jax.Array, e: jax.Array, t: jax.Array) -> jax.Array:
+        env_key = jax.random.fold_in(jax.random.fold_in(key, e), t)
+        return agent.act(state, o[None], env_key)[0][0]
+
+    return jax.vmap(one_env)(obs, jnp.arange(obs.shape[0]), steps)
 
 
 class GoalTracker:
@@ -78,15 +90,24 @@ class Collector:
         self.env, self.act, self.num_seeds, self.goals = env, act, num_seeds, goals
         self.envs_per_seed = env.num_envs // num_seeds
 
+    @property
+    def can_run_ready_first(self) -> bool:
+        """Whether the env offers ready-first stepping (``EnvPool``'s ``send``/``recv``)."""
+        return hasattr(self.env, "recv") and hasattr(self.env, "send_reset")
+
     def collect(
         self, states: Any, keys: jax.Array, steps: int, seed: int, on_step: StepHook | None = None
-    ) -> tuple[Transition, jax.Array, EpisodeStats]:
-        """Resets the envs with ``seed`` and collects ``steps`` steps per env.
+    ) -> tuple[Transition, EpisodeStats]:
+        """Resets the envs with ``seed`` and collects ``steps`` steps per env in lockstep.
+
+        Args:
+            states: agent states ``[S]``; ``on_step`` may replace them after any step.
+            keys: the collection's acting keys ``[S]`` (module docstring).
 
         Returns:
             ``Transition`` rows ``[S, T, E, ...]`` (numpy; with ``goals`` the observations
-            are (state, desired goal) pairs ``[S, T, E, 2, ...]``), the advanced keys ``[S]``,
-            and the episodes that finished (the last, cut-short ones excluded).
+            are (state, desired goal) pairs ``[S, T, E, 2, ...]``) and the episodes that
+            finished (the last, cut-short ones excluded).
         """
         obs, _ = self.env.reset(seed=seed)
         obs = unflatten_seeds(obs, self.num_seeds)
@@ -96,13 +117,40 @@ class Collector:
         rows: list[Transition] = []
         for t in range(steps):
             policy_obs = obs if self.tracker is None else self.tracker.pair(obs)
-            actions, keys = self.act(states, policy_obs, keys)
+            env_steps = np.full((self.num_seeds, self.envs_per_seed), t)
+            actions = self.act(states, policy_obs, keys, env_steps)
             row, obs, ended = self._step(obs, np.asarray(actions), last=t == steps - 1)
             _count_episodes(row.reward, ended, running, stats)
             rows.append(row)
             if on_step is not None:
                 states = on_step(rows, stats)
-        return stack_rows(rows), keys, stats
+        return stack_rows(rows), stats
+
+    def collect_ready_first(
+        self, states: Any, keys: jax.Array, steps: int, seed: int, on_recv: Callable | None = None
+    ) -> tuple[Transition, EpisodeStats]:
+        """:meth:`collect` without lockstep: each env is stepped again as soon as its step
+        is done, until it has made ``steps`` steps (``states`` stay fixed, as PPO and IPG
+        need). Returns exactly :meth:`collect`'s rows and stats (module docstring).
+
+        Args:
+            on_recv: called with the env steps done so far after every batch of results
+                (progress, and a place to raise on a stop signal).
+        """
+        streams = _ReadyFirstStreams(self.env, steps, self.goals)
+        self.env.send_reset(seed=seed)
+        while self.env.pending:
+            ready = streams.record(*self.env.recv())
+            if ready.size:
+                policy_obs = unflatten_seeds(streams.policy_obs(), self.num_seeds)
+                env_steps = unflatten_seeds(streams.count, self.num_seeds)
+                actions = flatten_seeds(np.asarray(self.act(states, policy_obs, keys, env_steps)))
+                streams.action[ready] = actions[ready]
+                self.env.send(actions[ready], ready)
+            if on_recv is not None:
+                on_recv(int(streams.count.sum()))
+        rows, ended = streams.rows(self.num_seeds)
+        return rows, episode_stats(rows.reward, ended)
 
     def _step(
         self, obs: np.ndarray, actions: np.ndarray, last: bool
@@ -126,6 +174,80 @@ class Collector:
             truncated=unflatten_seeds(truncated, self.num_seeds),
         )
         return row, new_obs, ended
+
+
+class _ReadyFirstStreams:
+    """Per-env records of a ready-first collection: ``N = S * E`` streams of ``T`` steps."""
+
+    def __init__(self, env: Any, steps: int, goals: bool) -> None:
+        n, space = env.num_envs, env.single_observation_space
+        self.steps, self.goals = steps, goals
+        self.obs = np.zeros((n, *space.shape), space.dtype)  # each env's current obs
+        self.goal = np.zeros_like(self.obs)  # its episode's desired goal (first obs)
+        self.started = np.zeros(n, bool)  # its reset has come back
+        self.count = np.zeros(n, np.int64)  # steps recorded
+        self.action = np.zeros((n, *env.single_action_space.shape), np.float32)  # in flight
+        pair = (2,) if goals else ()
+        self.record_obs = np.zeros((n, steps, *pair, *space.shape), space.dtype)
+        self.record_next = np.zeros_like(self.record_obs)
+        self.record_action = np.zeros((n, steps, *self.action.shape[1:]), np.float32)
+        self.flags = np.zeros((4, n, steps), np.float32)  # reward, terminated, truncated, ended
+
+    def _paired(self, obs: np.ndarray, i: int) -> np.ndarray:
+        return np.stack([obs, self.goal[i]]) if self.goals else obs
+
+    def policy_obs(self) -> np.ndarray:
+        """``[N, ...]`` observations (paired with goals) to act on."""
+        return np.stack([self.obs, self.goal], axis=1) if self.goals else self.obs
+
+    def record(self, obs, reward, terminated, truncated, info, env_ids) -> np.ndarray:
+        """Books one ``recv`` batch; returns the env ids that owe more steps."""
+        next_obs = next_observations(obs, info)
+        for k, i in enumerate(env_ids):
+            if not self.started[i]:
+                self.started[i] = True
+            else:
+                t = self.count[i]
+                self.record_obs[i, t] = self._paired(self.obs[i], i)
+                self.record_next[i, t] = self._paired(next_obs[k], i)
+                self.record_action[i, t] = self.action[i]
+                cut = t == self.steps - 1 and not terminated[k]
+                ended = terminated[k] or truncated[k]
+                self.flags[:, i, t] = (reward[k], terminated[k], truncated[k] or cut, ended)
+                self.count[i] += 1
+                if not ended:
+                    self.obs[i] = obs[k]
+                    continue
+            self.obs[i] = self.goal[i] = obs[k]  # a new episode starts: its goal
+        return np.array([i for i in env_ids if self.count[i] < self.steps], np.int64)
+
+    def rows(self, num_seeds: int) -> tuple[Transition, np.ndarray]:
+        """``Transition [S, T, E, ...]`` and the env's own episode ends ``[S, T, E]``."""
+
+        def seed_time_env(x: np.ndarray) -> np.ndarray:  # [N, T, ...] -> [S, T, E, ...]
+            return np.swapaxes(unflatten_seeds(x, num_seeds), 1, 2)
+
+        reward, terminated, truncated, ended = self.flags
+        rows = Transition(
+            obs=seed_time_env(self.record_obs),
+            action=seed_time_env(self.record_action),
+            reward=seed_time_env(reward),
+            next_obs=seed_time_env(self.record_next),
+            terminated=seed_time_env(terminated.astype(bool)),
+            truncated=seed_time_env(truncated.astype(bool)),
+        )
+        return rows, seed_time_env(ended.astype(bool))
+
+
+def episode_stats(reward: np.ndarray, ended: np.ndarray) -> EpisodeStats:
+    """The episodes of rows ``[S, T, E]`` booked in time order, as :meth:`Collector.collect`
+    books them while stepping."""
+    num_seeds, steps, envs = reward.shape
+    stats = EpisodeStats.empty(num_seeds)
+    running = np.zeros((2, num_seeds, envs))
+    for t in range(steps):
+        _count_episodes(reward[:, t], ended[:, t], running, stats)
+    return stats
 
 
 def _count_episodes(

@@ -29,7 +29,7 @@ from jaxvis.envs.vector import make_vector_env
 from jaxvis.envs.wrappers import FrameStack
 from jaxvis.logging import ConsoleProgress, MetricsCSV, TensorBoardWriter
 from jaxvis.replay.her import HERConfig, parse_her, success_init
-from jaxvis.training.collect import Collector, EpisodeStats, act_and_split
+from jaxvis.training.collect import Collector, EpisodeStats, act_per_env
 from jaxvis.training.config import RunConfig
 from jaxvis.training.evaluation import deterministic_act, evaluate
 from jaxvis.training.learners import LEARNERS, LearnerState, TrainingDiverged
@@ -129,9 +129,14 @@ class Trainer:
         obs_space = agent_obs_space(self.env.single_observation_space, self.her is not None)
         self.agent = MAKERS[cfg.algo](cfg.agent, obs_space, self.env.single_action_space)
         self.learner = LEARNERS[cfg.algo](self.agent, cfg.seed_path, cfg.update_loop, self.her)
-        act = over_seeds(functools.partial(act_and_split, self.agent), cfg.seed_path)
+        act = over_seeds(functools.partial(act_per_env, self.agent), cfg.seed_path)
         self.collector = Collector(self.env, act, cfg.seeds, goals=self.her is not None)
         self.eval_act = over_seeds(functools.partial(deterministic_act, self.agent), cfg.seed_path)
+        # PPO and IPG act with a fixed policy all season, so their envs need not wait for
+        # each other (SAC updates between steps and steps in lockstep).
+        self.ready_first = self.collector.can_run_ready_first and not getattr(
+            self.learner, "updates_during_season", False
+        )
         self.checkpoints = Checkpointer(self.run_dir / "checkpoints")
         self.counters = new_counters(cfg.seeds)
         self.stop_signal: int | None = None
@@ -185,12 +190,19 @@ class Trainer:
         """One season; returns the new state and the per-seed metrics row ``{name: [S]}``."""
         cfg, counters = self.config, self.counters
         season, start = counters["season"], time.perf_counter()
-        holder = {"state": state}
-        hook = functools.partial(self._on_step, holder, progress)
         steps = cfg.season_steps // cfg.envs_per_seed
         seed = cfg.seed + season * self.env.num_envs
-        rows, keys, stats = self.collector.collect(state.agent, _act_keys(state), steps, seed, hook)
-        state, losses = self.learner.season_update(holder["state"], rows, counters)
+        if self.ready_first:
+            hook = functools.partial(self._on_recv, progress)
+            rows, stats = self.collector.collect_ready_first(
+                state.agent, _act_keys(state), steps, seed, hook
+            )
+        else:
+            holder = {"state": state}
+            hook = functools.partial(self._on_step, holder, progress)
+            rows, stats = self.collector.collect(state.agent, _act_keys(state), steps, seed, hook)
+            state = holder["state"]
+        state, losses = self.learner.season_update(state, rows, counters)
         train_time = time.perf_counter() - start
         val_seed = cfg.seed + EVAL_SEED_OFFSET + season * self.eval_env.num_envs
         goals = self.her is not None
@@ -209,18 +221,18 @@ class Trainer:
     def _on_step(
         self, holder: dict, progress: ConsoleProgress, rows: list[Transition], stats: EpisodeStats
     ) -> Any:
-        if self.stop_signal is not None:
-            raise Interrupted(self.stop_signal)
         if getattr(self.learner, "updates_during_season", False):
             self.counters["episodes_now"] = list(np.add(self.counters["episodes"], stats.count()))
             holder["state"] = self.learner.on_step(holder["state"], rows, self.counters)
-        done = len(rows) * self.config.envs_per_seed
-        progress.update(
-            self.counters["season"] + 1,
-            int(np.sum(self.counters["env_steps"])) + done * self.config.seeds,
-            {},
-        )
+        self._on_recv(progress, len(rows) * self.env.num_envs)
         return holder["state"].agent
+
+    def _on_recv(self, progress: ConsoleProgress, done: int) -> None:
+        """After env results came back (``done`` env steps this season, all envs)."""
+        if self.stop_signal is not None:
+            raise Interrupted(self.stop_signal)
+        steps = int(np.sum(self.counters["env_steps"])) + done
+        progress.update(self.counters["season"] + 1, steps, {})
 
     def _book(self, stats, losses, val, val_len, steps, train_time, start) -> dict[str, Any]:
         """Updates the counters and returns the season's metric row ``{name: [S]}``."""

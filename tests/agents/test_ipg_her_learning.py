@@ -19,7 +19,7 @@ from probe import reach_ipg_config
 from jaxvis.agents import make_ipg
 from jaxvis.envs.vector import make_vector_env
 from jaxvis.replay.her import parse_her
-from jaxvis.training.collect import Collector, act_and_split
+from jaxvis.training.collect import Collector, act_per_env
 from jaxvis.training.config import RunConfig
 from jaxvis.training.evaluation import deterministic_act, evaluate
 from jaxvis.training.learners import IPGLearner
@@ -32,11 +32,12 @@ ENVS, STEPS, SEASONS, EVAL_EPISODES = 32, 16, 100, 200
 # moved by 0.02 of the arena, >= 0.88 once the dots no longer overlap; so h = 0.6 means "the
 # same image", where the default h = 0.3 (tuned for 48x48 Kuka frames) would too.
 THRESHOLD_H = 0.6
-# Measured on this 2-core machine (200 evaluation episodes): 0.175 after 100 seasons (51 200
-# env steps, 124 s with the CPU shared), 0.22 after 200. Plain IPG (no goal input, no HER)
-# on the same env and budget: 0.25 after 100, 0.23-0.28 up to 200. Uniform random actions
-# succeed in 9.5 % on the default step size (400 episodes). So HER is slower than plain IPG
-# here; the test guards that the goal-conditioned HER path learns at all.
+# Measured on this 2-core machine (200 evaluation episodes): 0.155 after 100 seasons (51 200
+# env steps, 94 s with the CPU shared). Before actions were keyed per env and step (same
+# algorithm, other random draws): 0.175 after 100 seasons and 0.22 after 200, while plain IPG
+# (no goal input, no HER) on the same env and budget reached 0.25 after 100 and 0.23-0.28 up
+# to 200. Uniform random actions succeed in 9.5 % (400 episodes). So HER is slower than plain
+# IPG here; the test guards that the goal-conditioned HER path learns at all.
 SUCCESS_THRESHOLD = 0.13
 
 
@@ -53,12 +54,12 @@ def test_ipg_her_future_learns_image_reach_with_a_goal_image():
     agent = make_ipg(config, agent_obs_space(spaces[0], goals=True), spaces[1])
     learner = IPGLearner(agent, "sequential", "auto", her)
     state = initial_learner_state(run, agent, learner, example_transition(*spaces), her)
-    collector = Collector(env, over_seeds(functools.partial(act_and_split, agent)), 1, goals=True)
-    keys = jax.vmap(lambda k: jax.random.fold_in(k, 1))(state.key)
+    collector = Collector(env, over_seeds(functools.partial(act_per_env, agent)), 1, goals=True)
     start = time.perf_counter()
     try:
         for season in range(SEASONS):
-            rows, keys, _ = collector.collect(state.agent, keys, STEPS, seed=1000 * season)
+            keys = jax.vmap(lambda k, s=season: jax.random.fold_in(k, s))(state.key)
+            rows, _ = collector.collect(state.agent, keys, STEPS, seed=1000 * season)
             state, _ = learner.season_update(state, rows, {})
         act = over_seeds(functools.partial(deterministic_act, agent))
         (rate,), _ = evaluate(eval_env, act, state.agent, 1, EVAL_EPISODES, 10_000, goals=True)

@@ -1,0 +1,81 @@
+"""Training speed against the env limit: jaxvis training steps/s (PPO, IPG, SAC) as a fraction
+of the bare vector env's random-action steps/s on the same envs, measured in one run.
+
+Training steps/s is the trainer's own ``steps_per_s`` (env steps of a season over the time of
+its collection and update, validation excluded) of the last of ``--seasons`` seasons, so the
+first season's compilation is left out. The bare env is the same number of sub-envs stepped
+with random actions, lockstep (gymnasium's ``AsyncVectorEnv``) and ready-first (``EnvPool``,
+what the trainer uses for PPO and IPG; SAC updates between steps, so it steps in lockstep).
+
+    python benchmarks/training_vs_env.py --env kuka --envs 2              # ~25 min on 2 cores
+    python benchmarks/training_vs_env.py --env racecar --envs 2 --season-steps 256
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+from env_throughput import vector_rate
+
+from jaxvis.training.config import ENV_ALIASES, build_run_config
+from jaxvis.training.loop import run_training
+
+
+def training_rate(algo: str, env: str, envs: int, season_steps: int, seasons: int) -> float:
+    """The trainer's ``steps_per_s`` in its last season (1 seed, ``envs`` sub-envs)."""
+    options = {
+        "algo": algo,
+        "env": env,
+        "envs_per_seed": envs,
+        "season_steps": season_steps * envs,
+        "seasons": seasons,
+        "eval_episodes": 1,
+        "checkpoint_every": seasons,
+    }
+    config = build_run_config(options)
+    with tempfile.TemporaryDirectory() as run_dir:
+        code = run_training(config, Path(run_dir), resume=False)
+        if code != 0:
+            raise RuntimeError(f"{algo} training exited {code}")
+        with open(Path(run_dir) / "metrics.csv", newline="") as handle:
+            rows = list(csv.DictReader(handle))
+    return float(rows[-1]["steps_per_s"])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", default="kuka", help="env id or alias (default kuka)")
+    parser.add_argument("--envs", type=int, default=2, help="sub-envs (1 seed)")
+    parser.add_argument("--season-steps", type=int, default=512, help="steps per env per season")
+    parser.add_argument("--seasons", type=int, default=2, help="seasons per algorithm (>= 2)")
+    parser.add_argument("--seconds", type=float, default=120.0, help="bare-env timing window")
+    parser.add_argument("--algos", default="ppo,ipg,sac", help="comma-separated algorithms")
+    args = parser.parse_args()
+    env_id = ENV_ALIASES.get(args.env, args.env)
+    machine = f"{platform.machine()}, {os.cpu_count()} cores"
+    print(f"# {env_id}, {args.envs} sub-envs, 1 seed; {machine}; jax {jax.__version__} "
+          f"({jax.default_backend()})\n")  # fmt: skip
+    start = time.perf_counter()
+    bare = {
+        "lockstep": vector_rate(env_id, args.envs, "gymnasium", args.seconds),
+        "ready-first": vector_rate(env_id, args.envs, "pool", args.seconds),
+    }
+    rows = [(f"bare env, {name}", rate, rate / bare["ready-first"]) for name, rate in bare.items()]
+    for algo in args.algos.split(","):
+        rate = training_rate(algo, env_id, args.envs, args.season_steps, args.seasons)
+        rows.append((f"{algo} training", rate, rate / bare["ready-first"]))
+    print("| what | env steps/s | fraction of bare ready-first |\n|---|---|---|")
+    for name, rate, fraction in rows:
+        print(f"| {name} | {rate:.2f} | {fraction:.2f} |")
+    print(f"\n(measured in {time.perf_counter() - start:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
