@@ -113,3 +113,13 @@ def test_the_script_refuses_a_non_run_directory(tmp_path):
     )
     assert result.returncode == 2
     assert "plot.py: error:" in result.stderr and "no metrics.csv" in result.stderr
+
+
+def test_the_committed_kuka_results_are_run_directories():
+    """The README's reduced-protocol table is plot.py's output on these directories."""
+    dirs = sorted((ROOT / "docs" / "runs").glob("kuka_*/*"))
+    assert len(dirs) == 7
+    for run_dir in dirs:
+        curves = plot.read_curves(run_dir)
+        assert curves["val_score"].shape == (3, 3), run_dir
+        assert plot.read_config(run_dir).env == "jaxvis/KukaDiverseObject-v0"
