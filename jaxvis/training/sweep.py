@@ -224,7 +224,8 @@ def run_argv(point: SweepPoint, run_dir: Path, status: str) -> list[str]:
 
 
 def cpus_needed(config: RunConfig) -> int:
-    """CPUs a point occupies: its env workers (training and evaluation) plus the learner."""
+    """CPUs a point occupies: the workers of one vector env (training and validation take
+    turns) plus the learner."""
     envs = config.seeds * config.envs_per_seed
     workers = envs if config.workers is None else min(config.workers, envs)
     return workers + 1
