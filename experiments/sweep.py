@@ -21,8 +21,7 @@ import sys
 from pathlib import Path
 from typing import NoReturn
 
-import yaml
-
+from jaxvis.training.config import parse_set_override
 from jaxvis.training.sweep import load_sweep, point_status, run_sweep
 
 OVERRIDES = ("seeds", "envs_per_seed", "workers", "seasons", "season_steps", "eval_episodes")
@@ -56,10 +55,12 @@ def overrides_of(args: argparse.Namespace) -> dict:
     options = {name: getattr(args, name) for name in OVERRIDES if getattr(args, name) is not None}
     pairs = {}
     for text in args.set:
-        key, sep, value = text.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--set {text!r}: expected key.path=value")
-        pairs[key] = yaml.safe_load(value)
+        # run.py's parser: it checks the key path and reads the value as YAML.
+        value = parse_set_override(text)
+        key = text.partition("=")[0].strip()
+        for part in key.split("."):
+            value = value[part]
+        pairs[key] = value
     return {**options, "set": pairs} if pairs else options
 
 
