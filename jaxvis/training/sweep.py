@@ -256,7 +256,7 @@ class SweepBook:
 
 
 Todo = list[tuple[SweepPoint, list[str], str]]  # (point, run.py argv, log path)
-OnDone = Callable[[str, int, float], bool]  # (name, exit code, wall s) -> go on?
+OnDone = Callable[[str, int, float, int], bool]  # (name, exit code, wall s, signal) -> go on?
 
 
 def plan(sweep: Sweep, directory: Path, book: SweepBook) -> Todo:
@@ -272,17 +272,21 @@ def plan(sweep: Sweep, directory: Path, book: SweepBook) -> Todo:
     return todo
 
 
-def run_point(argv: Sequence[str], log_path: str) -> tuple[int, float]:
+def run_point(argv: Sequence[str], log_path: str) -> tuple[int, float, int]:
     """Runs one point's ``run.py`` command, its output appended to ``log_path``; returns
-    ``(exit status, wall seconds)``. SIGINT and SIGTERM received meanwhile are passed on to
-    the run, which saves its last season and exits 128 + signal (``training/loop.py``);
-    waiting for it instead of killing it is what keeps the interrupted season's checkpoint.
+    ``(exit status, wall seconds, signal received or 0)``. SIGINT and SIGTERM received
+    meanwhile are passed on to the run, which saves its last season and exits 128 + signal
+    (``training/loop.py``); waiting for it instead of killing it is what keeps the interrupted
+    season's checkpoint. The signal is returned as well because a run signalled in its last
+    season finishes it and exits 0, and the sweep must still stop there.
     Module-level so that Ray can ship it to a worker."""
     start = time.time()
+    received = [0]
     with open(log_path, "a") as log:
         child = subprocess.Popen(list(argv), stdout=log, stderr=subprocess.STDOUT)
 
         def forward(signum: int, _frame: Any) -> None:
+            received[0] = signum
             child.send_signal(signum)
 
         # Handlers can only be set from the main thread (a Ray worker may run tasks elsewhere).
@@ -294,7 +298,7 @@ def run_point(argv: Sequence[str], log_path: str) -> tuple[int, float]:
         finally:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
-    return code, time.time() - start
+    return code, time.time() - start, received[0]
 
 
 def run_local(todo: Todo, on_done: OnDone) -> None:
@@ -343,15 +347,16 @@ def run_sweep(sweep: Sweep, directory: Path, ray_address: str | None = None) -> 
     todo = plan(sweep, directory, book)
     outcome = {"failed": [], "interrupted": 0}
 
-    def on_done(name: str, code: int, wall: float) -> bool:
+    def on_done(name: str, code: int, wall: float, signum: int) -> bool:
         status = "finished" if code == 0 else "interrupted" if code >= 128 else "failed"
         book.record(name, status=status, exit_code=code, wall_s=round(wall, 1))
         print(f"sweep {sweep.name}: {name} {status} (exit {code}) in {wall:.0f} s", flush=True)
         if status == "failed":
             outcome["failed"].append(name)
-        if status == "interrupted":
-            outcome["interrupted"] = code
-        return status != "interrupted"
+        if status == "interrupted" or signum:
+            outcome["interrupted"] = code if status == "interrupted" else 128 + signum
+            return False
+        return True
 
     if ray_address is None:
         run_local(todo, on_done)

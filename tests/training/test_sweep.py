@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+import jaxvis.training.sweep as sweep_module
 from jaxvis.training.sweep import (
     RUN_SCRIPT,
     expand,
@@ -205,7 +206,7 @@ def test_tiny_sweep_runs_locally_resumes_on_ray_and_skips_finished_points(tmp_pa
 @pytest.mark.slow
 def test_sigterm_stops_the_sweep_after_the_run_saves_and_a_rerun_finishes_it(tmp_path):
     config = tmp_path / "tiny.yaml"
-    tiny = {**TINY, "base": {**TINY["base"], "seasons": 3}, "points": TINY["points"][:1]}
+    tiny = {**TINY, "base": {**TINY["base"], "seasons": 8}, "points": TINY["points"][:1]}
     config.write_text(yaml.safe_dump(tiny))
     out = tmp_path / "sweep"
     command = [sys.executable, str(SWEEP_SCRIPT), str(config), "--out", str(out)]
@@ -215,17 +216,36 @@ def test_sigterm_stops_the_sweep_after_the_run_saves_and_a_rerun_finishes_it(tmp
     first_season = out / "ppo" / "checkpoints" / "1"
     deadline = time.time() + 300
     while not first_season.is_dir() and time.time() < deadline and process.poll() is None:
-        time.sleep(0.5)
+        time.sleep(0.1)
     assert first_season.is_dir(), process.communicate()[0]
     os.kill(process.pid, signal.SIGTERM)
     output, _ = process.communicate(timeout=300)
     assert process.returncode == 128 + signal.SIGTERM, output
-    assert statuses(out) == {"ppo": "interrupted"}
-    done = [(0, s) for s in range(3)]
-    assert seasons_per_seed(out / "ppo") != done  # stopped early ...
+    done = len(seasons_per_seed(out / "ppo"))
+    assert seasons_per_seed(out / "ppo") == [(0, s) for s in range(done)]
+    assert (out / "ppo" / "checkpoints" / str(done)).is_dir()  # the season it stopped in saved
+    # Normally the signal lands seasons before the end; a run signalled in its last season
+    # finishes it (the sweep still exits 143, as test_a_signal_in_a_runs_last_season...).
+    assert statuses(out) == {"ppo": "interrupted" if done < 8 else "finished"}
     rerun = sweep(config, out)
     assert rerun.returncode == 0, rerun.stdout + rerun.stderr
-    assert seasons_per_seed(out / "ppo") == done  # ... and resumed to the end
+    # Resumed after the saved season: nothing lost, nothing run twice.
+    assert seasons_per_seed(out / "ppo") == [(0, s) for s in range(8)]
+
+
+def test_a_signal_in_a_runs_last_season_still_stops_the_sweep(tmp_path, monkeypatch):
+    """The run finishes its last season and exits 0; the sweep must not start the next point."""
+    started = []
+
+    def fake_run_point(argv, log_path):
+        started.append(Path(log_path).stem)
+        return 0, 1.0, signal.SIGTERM
+
+    monkeypatch.setattr(sweep_module, "run_point", fake_run_point)
+    code = sweep_module.run_sweep(expand(TINY, "tiny.yaml"), tmp_path)
+    assert code == 128 + signal.SIGTERM
+    assert started == ["ppo"]
+    assert statuses(tmp_path) == {"ppo": "finished", "ipg": "pending"}
 
 
 def test_cli_errors_give_exit_2(tmp_path):
