@@ -8,7 +8,23 @@ import subprocess
 import sys
 from pathlib import Path
 
+import jax
 import pytest
+
+# Most of this suite's time is XLA compiling many small programs that then run for
+# milliseconds; without most optimisations they compile about 30 % faster. Tests marked
+# ``learning`` run long jitted training loops (about 14x slower unoptimised) and get full
+# optimisation. The flag is read at compile time; subprocesses inherit it from here.
+os.environ["JAX_DISABLE_MOST_OPTIMIZATIONS"] = "1"
+
+
+@pytest.fixture(autouse=True)
+def xla_optimisation(request):
+    learning = request.node.get_closest_marker("learning") is not None
+    jax.config.update("jax_disable_most_optimizations", not learning)
+    yield
+    jax.config.update("jax_disable_most_optimizations", True)
+
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_RUN = [
@@ -17,9 +33,6 @@ TINY_RUN = [
     *("--set", "agent.replay_batch_size=8", "--set", "agent.network.conv_filters=[4,4,4]"),
     *("--set", "agent.network.torso_hidden=[16,16,16]"),
 ]
-# The runs only feed script tests (plots, maps), so XLA may skip most optimisations (about
-# 30 % less compile CPU).
-FAST_COMPILE = {**os.environ, "JAX_DISABLE_MOST_OPTIMIZATIONS": "1"}
 
 
 @pytest.fixture(scope="session")
@@ -40,7 +53,6 @@ def tiny_runs(tmp_path_factory) -> dict[str, Path]:
                 + ["--out", str(root / name)],
                 stdout=logs[name],
                 stderr=subprocess.STDOUT,
-                env=FAST_COMPILE,
             )
             for name, extra in extras.items()
         }

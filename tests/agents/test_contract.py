@@ -1,7 +1,7 @@
 """The contract every agent keeps, for every feature net: [sac, ppo, ipg] x [plain, attention,
 stack + LSTM, goal-conditioned, state vectors] (optax ``test_scalers`` style).
 
-Small widths and 16x16 images keep the 9 combinations cheap; the maths is the same as at full
+Small widths and 16x16 images keep the 15 combinations cheap; the maths is the same as at full
 size.
 """
 
@@ -154,21 +154,29 @@ def test_act_gives_bounded_actions(case):
         assert action.shape == (5, 2) and bool(jnp.all(jnp.abs(action) <= 1.0))
 
 
-@pytest.mark.parametrize("path", ["vmap", "sequential"])
-def test_three_seeds_in_one_call_equal_separate_runs(case, path):
-    algo, net, agent, _, _ = case
+SEED_NETS = ("plain", "attention", "stack+lstm")  # the issue's matrix
+SEED_CASES = [(algo, net) for algo in ("sac", "ppo", "ipg") for net in SEED_NETS]
+
+
+@pytest.mark.parametrize(("algo", "net"), SEED_CASES, ids=["-".join(c) for c in SEED_CASES])
+def test_three_seeds_in_one_call_equal_separate_runs(algo, net):
+    """Both seed paths against the same three separate runs. The seed axis is added outside
+    the agent, so the issue's nets stand for the goal and vector ones too."""
+    agent = make_agent(algo, net)
     keys = jax.random.split(jax.random.key(3), 3)
     batches = [make_batch(algo, net, seed=10 * i) for i in range(3)]
     stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *batches)
-    states = over_seeds(agent.init, path)(keys)
-    together, metrics = over_seeds(agent.update, path)(states, stacked, keys)
     update = jax.jit(agent.update)
-    for i in range(3):
-        alone, alone_metrics = update(agent.init(keys[i]), batches[i], keys[i])
-        chex.assert_trees_all_close(jax.tree.map(lambda x, i=i: x[i], together), alone,
-                                    rtol=2e-4, atol=2e-5)  # fmt: skip
-        for name, value in alone_metrics.items():
-            np.testing.assert_allclose(metrics[name][i], value, rtol=2e-3, atol=1e-5)
+    alone = [update(agent.init(keys[i]), batches[i], keys[i]) for i in range(3)]
+    for path in ("vmap", "sequential"):
+        states = over_seeds(agent.init, path)(keys)
+        together, metrics = over_seeds(agent.update, path)(states, stacked, keys)
+        for i, (alone_state, alone_metrics) in enumerate(alone):
+            chex.assert_trees_all_close(jax.tree.map(lambda x, i=i: x[i], together), alone_state,
+                                        rtol=2e-4, atol=2e-5)  # fmt: skip
+            for name, value in alone_metrics.items():
+                np.testing.assert_allclose(metrics[name][i], value, rtol=2e-3, atol=1e-5,
+                                           err_msg=f"{path} {name}")  # fmt: skip
 
 
 LOSS_NAME = {"sac": "critic/loss", "ppo": "baseline/loss", "ipg": "baseline/loss"}

@@ -268,6 +268,7 @@ def replay_functions(example: Transition):
 
 
 @pytest.mark.slow
+@pytest.mark.learning
 def test_ipg_learns_image_reach():
     """Budget: 100 seasons of 32 envs x 16 steps (51 200 env steps), about 60 s of CPU."""
     env = make_reach_env(REACH_ENVS, {"step_size": 0.3})

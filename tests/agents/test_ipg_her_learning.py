@@ -42,6 +42,7 @@ SUCCESS_THRESHOLD = 0.13
 
 
 @pytest.mark.slow
+@pytest.mark.learning
 def test_ipg_her_future_learns_image_reach_with_a_goal_image():
     her = dataclasses.replace(parse_her("future"), threshold=THRESHOLD_H)
     # Trained with step 0.3 (more successes early), scored on the default 0.15.

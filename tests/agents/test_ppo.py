@@ -232,6 +232,7 @@ PPO_REACH_THRESHOLD = 0.2
 
 
 @pytest.mark.slow
+@pytest.mark.learning
 def test_ppo_learns_image_reach():
     """Budget: 100 seasons of 32 envs x 16 steps (51 200 env steps), about 60 s of CPU."""
     env = make_reach_env(REACH_ENVS, {"step_size": 0.3})

@@ -486,6 +486,7 @@ SHAPED_THRESHOLD, SPARSE_THRESHOLD = 0.6, 0.2
 
 
 @pytest.mark.slow
+@pytest.mark.learning
 def test_learns_image_reach_with_a_progress_reward():
     """Budget: 6000 env steps (8 envs), 2872 updates of batch 64, about 30 s of one core.
 
@@ -504,6 +505,7 @@ def test_learns_image_reach_with_a_progress_reward():
 
 
 @pytest.mark.slow
+@pytest.mark.learning
 @pytest.mark.xfail(
     strict=True,
     reason="does not learn the sparse ImageReach in this budget: the critic stays almost flat "

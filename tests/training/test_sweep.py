@@ -151,17 +151,12 @@ def test_a_directory_of_another_config_is_refused(tmp_path):
         point_status(ipg, tmp_path / "run")
 
 
-# The runs only test the bookkeeping, so XLA may skip most optimisations (less compile CPU).
-FAST_COMPILE = {**os.environ, "JAX_DISABLE_MOST_OPTIMIZATIONS": "1"}
-
-
 def sweep(config: Path, out: Path, *extra: str, timeout: float = 600):
     return subprocess.run(
         [sys.executable, str(SWEEP_SCRIPT), str(config), "--out", str(out), *extra],
         capture_output=True,
         text=True,
         timeout=timeout,
-        env=FAST_COMPILE,
     )
 
 
@@ -210,9 +205,7 @@ def test_sigterm_stops_the_sweep_after_the_run_saves_and_a_rerun_finishes_it(tmp
     config.write_text(yaml.safe_dump(tiny))
     out = tmp_path / "sweep"
     command = [sys.executable, str(SWEEP_SCRIPT), str(config), "--out", str(out)]
-    process = subprocess.Popen(
-        command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=FAST_COMPILE
-    )
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     first_season = out / "ppo" / "checkpoints" / "1"
     deadline = time.time() + 300
     while not first_season.is_dir() and time.time() < deadline and process.poll() is None:
