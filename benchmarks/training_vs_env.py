@@ -28,8 +28,12 @@ from jaxvis.training.config import ENV_ALIASES, build_run_config
 from jaxvis.training.loop import run_training
 
 
-def training_rate(algo: str, env: str, envs: int, season_steps: int, seasons: int) -> float:
-    """The trainer's ``steps_per_s`` in its last season (1 seed, ``envs`` sub-envs)."""
+def train_jaxvis(
+    algo: str, env: str, envs: int, season_steps: int, seasons: int, sets: tuple[str, ...] = ()
+) -> tuple[float, list[dict[str, str]]]:
+    """Trains 1 seed on ``envs`` sub-envs for ``seasons`` seasons of ``season_steps`` steps per
+    sub-env (one validation episode a season, one checkpoint at the end), with ``sets``
+    applied as run.py's ``--set``; returns (wall seconds of the whole run, metrics rows)."""
     options = {
         "algo": algo,
         "env": env,
@@ -38,14 +42,23 @@ def training_rate(algo: str, env: str, envs: int, season_steps: int, seasons: in
         "seasons": seasons,
         "eval_episodes": 1,
         "checkpoint_every": seasons,
+        "set": list(sets),
     }
     config = build_run_config(options)
     with tempfile.TemporaryDirectory() as run_dir:
+        start = time.perf_counter()
         code = run_training(config, Path(run_dir), resume=False)
+        wall = time.perf_counter() - start
         if code != 0:
             raise RuntimeError(f"{algo} training exited {code}")
         with open(Path(run_dir) / "metrics.csv", newline="") as handle:
             rows = list(csv.DictReader(handle))
+    return wall, rows
+
+
+def training_rate(algo: str, env: str, envs: int, season_steps: int, seasons: int) -> float:
+    """The trainer's ``steps_per_s`` in its last season (1 seed, ``envs`` sub-envs)."""
+    _, rows = train_jaxvis(algo, env, envs, season_steps, seasons)
     return float(rows[-1]["steps_per_s"])
 
 
