@@ -48,7 +48,7 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 from training_vs_env import train_jaxvis
-from update_throughput import BATCH, OBS, SEASON, build, timed
+from update_throughput import ACTION, BATCH, OBS, SEASON, build, timed
 from update_throughput import transitions as random_transitions
 
 from jaxvis.agents import PPOConfig, SACConfig
@@ -186,8 +186,7 @@ def learner_row(algo: str, env, rng: np.random.Generator, reps: int) -> tuple[fl
 class _RandomImageEnv(gymnasium.Env):
     """Kuka's spaces, for building SB3 models that only train on fixed batches."""
 
-    observation_space = OBS
-    action_space = gymnasium.spaces.Box(-1.0, 1.0, (3,), np.float32)
+    observation_space, action_space = OBS, ACTION
 
     def reset(self, *, seed=None, options=None):
         return self.observation_space.sample(), {}
@@ -240,16 +239,22 @@ def main() -> None:
             print(f"| {label}, batch 128 | {ours:.1f} | {theirs:.1f} | {ours / theirs:.2f} |",
                   flush=True)  # fmt: skip
         return
+    algos = args.algos.split(",")
+    for algo in algos:  # before any run: a bad name must not cost a finished comparison
+        if algo not in ("ppo", *SAC_SCHEDULES):
+            parser.error(f"--algos: {algo!r} is not one of ppo, sac, sac-per-step")
+    if "sac" in algos and args.envs != 1:
+        parser.error(f"--algos sac needs --envs 1 (got {args.envs}): SB3 trains on finished "
+                     "episodes only with one env")  # fmt: skip
     env_id = ENV_ALIASES.get(args.env, args.env)
     print(f"{env_id}, {args.envs} envs, {args.steps} env steps per run\n")
     print(
         "| algo | jaxvis wall (s) | SB3 wall (s) | jaxvis steps/s | SB3 steps/s | "
-        "jaxvis / SB3 wall | jaxvis training steps/s (no compile, no validation) |"
+        "jaxvis / SB3 wall | jaxvis training steps/s (no compile, no validation) | "
+        "SB3 updates |"
     )
     print("|---|---|---|---|---|---|---|---|")
-    for algo in args.algos.split(","):
-        if algo not in ("ppo", *SAC_SCHEDULES):
-            parser.error(f"--algos: {algo!r} is not one of ppo, sac, sac-per-step")
+    for algo in algos:
         t = compare(env_id, algo, args.envs, args.steps)
         print(f"| {algo} | {t['jaxvis']:.0f} | {t['sb3']:.0f} | {args.steps / t['jaxvis']:.2f} | "
               f"{args.steps / t['sb3']:.2f} | {t['jaxvis'] / t['sb3']:.2f} | "
