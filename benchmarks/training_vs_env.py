@@ -6,8 +6,11 @@ its collection and update, validation excluded) of the last of ``--seasons`` sea
 first season's compilation is left out. The bare env is the same number of sub-envs stepped
 with random actions, lockstep (gymnasium's ``AsyncVectorEnv``) and ready-first (``EnvPool``,
 what the trainer uses for PPO and IPG; SAC updates between steps, so it steps in lockstep).
+``ppo+joint`` and ``ipg+joint`` are PPO and IPG with ``agent.joint_step=true`` (one Adam step
+per minibatch on the summed actor and baseline losses, as Stable-Baselines3 takes, instead of
+the original's two).
 
-    python benchmarks/training_vs_env.py --env kuka --envs 2              # ~25 min on 2 cores
+    python benchmarks/training_vs_env.py --env kuka --envs 2              # ~30 min on 2 cores
     python benchmarks/training_vs_env.py --env racecar --envs 2 --season-steps 256
 """
 
@@ -26,6 +29,8 @@ from env_throughput import vector_rate
 
 from jaxvis.training.config import ENV_ALIASES, build_run_config
 from jaxvis.training.loop import run_training
+
+ALGOS = ("ppo", "ppo+joint", "ipg", "ipg+joint", "sac")
 
 
 def train_jaxvis(
@@ -57,8 +62,11 @@ def train_jaxvis(
 
 
 def training_rate(algo: str, env: str, envs: int, season_steps: int, seasons: int) -> float:
-    """The trainer's ``steps_per_s`` in its last season (1 seed, ``envs`` sub-envs)."""
-    _, rows = train_jaxvis(algo, env, envs, season_steps, seasons)
+    """The trainer's ``steps_per_s`` in its last season (1 seed, ``envs`` sub-envs); ``algo``
+    is ``sac``, ``ppo``, ``ipg``, or ``ppo+joint``/``ipg+joint`` (module docstring)."""
+    name, _, variant = algo.partition("+")
+    sets = ("agent.joint_step=true",) if variant == "joint" else ()
+    _, rows = train_jaxvis(name, env, envs, season_steps, seasons, sets)
     return float(rows[-1]["steps_per_s"])
 
 
@@ -69,8 +77,12 @@ def main() -> None:
     parser.add_argument("--season-steps", type=int, default=512, help="steps per env per season")
     parser.add_argument("--seasons", type=int, default=2, help="seasons per algorithm (>= 2)")
     parser.add_argument("--seconds", type=float, default=120.0, help="bare-env timing window")
-    parser.add_argument("--algos", default="ppo,ipg,sac", help="comma-separated algorithms")
+    parser.add_argument("--algos", default=",".join(ALGOS), help="comma-separated algorithms")
     args = parser.parse_args()
+    algos = args.algos.split(",")
+    unknown = [algo for algo in algos if algo not in ALGOS]
+    if unknown:
+        parser.error(f"--algos {','.join(unknown)} is not allowed; allowed: {', '.join(ALGOS)}")
     env_id = ENV_ALIASES.get(args.env, args.env)
     machine = f"{platform.machine()}, {os.cpu_count()} cores"
     print(f"# {env_id}, {args.envs} sub-envs, 1 seed; {machine}; jax {jax.__version__} "
@@ -81,7 +93,7 @@ def main() -> None:
         "ready-first": vector_rate(env_id, args.envs, "pool", args.seconds),
     }
     rows = [(f"bare env, {name}", rate, rate / bare["ready-first"]) for name, rate in bare.items()]
-    for algo in args.algos.split(","):
+    for algo in algos:
         rate = training_rate(algo, env_id, args.envs, args.season_steps, args.seasons)
         rows.append((f"{algo} training", rate, rate / bare["ready-first"]))
     print("| what | env steps/s | fraction of bare ready-first |\n|---|---|---|")

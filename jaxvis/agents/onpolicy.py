@@ -1,5 +1,6 @@
 """What PPO and IPG share: config and space checks, the season's advantages and old
-log-probs, the per-epoch minibatch scan, the policy statistics and the baseline loss.
+log-probs, the per-epoch minibatch scan, the policy statistics, the baseline loss and the
+minibatch step (the original's actor step then baseline step, or the opt-in joint step).
 
 A season is one ``Transition [T, E]`` rollout (SPEC §4: 1024 env steps per seed). Its
 advantages, lambda-returns and old log-probs are computed once at the start of the update
@@ -14,6 +15,12 @@ Likelihood ratios are evaluated on the stored env action ``Transition.action``, 
 stored the clipped action and evaluated the Normal log-prob of it). This keeps ``update`` a
 function of the plain ``Transition``; the bias only concerns dimensions at the action bound,
 where old and new densities are evaluated at the same clipped point.
+
+Each minibatch takes, by default, the original's two Adam steps: the actor loss, then the
+baseline loss on the params the actor step left, each with its own Adam state and each a full
+pass through the shared torso. ``joint_step=True`` takes one Adam step on
+``L_actor + baseline_coef * L_V`` instead, as Stable-Baselines3 and CleanRL do, with the
+torso run once: about half the compute per minibatch (``benchmarks/training_vs_env.py``).
 """
 
 from __future__ import annotations
@@ -47,6 +54,8 @@ from jaxvis.networks.goal import make_agent_networks
 from jaxvis.types import Metrics, Params, PRNGKey, Transition
 
 StepFn = Callable[[Any, Any], tuple[Any, Metrics]]
+# actor_loss(params, f_s) -> (loss, metrics), f_s the torso features [B, F] of the minibatch.
+ActorLoss = Callable[[Params, jax.Array], tuple[jax.Array, Metrics]]
 
 
 class SeasonBatch(NamedTuple):
@@ -92,6 +101,11 @@ def check_onpolicy_fields(config: Any) -> None:
         config.season_steps % config.num_minibatches == 0,
         f"a multiple of num_minibatches={config.num_minibatches}",
     )
+    check_field(owner, "joint_step", config.joint_step, isinstance(config.joint_step, bool),
+                "True or False")  # fmt: skip
+    coef = config.baseline_coef
+    ok = isinstance(coef, int | float) and not isinstance(coef, bool) and coef > 0
+    check_field(owner, "baseline_coef", coef, ok, "a float > 0")
 
 
 def check_onpolicy_network(owner: str, network: NetworkConfig, heads: tuple[str, ...]) -> None:
@@ -148,7 +162,11 @@ def onpolicy_parts(
     heads: tuple[str, ...],
 ) -> dict[str, Any]:
     """The fields ``make_ppo``/``make_ipg`` give their agent: config, networks, spaces, and
-    one ``<head>_optimizer`` per head, training ``('torso', head)`` (``agents.base``)."""
+    one ``<head>_optimizer`` per head, training ``('torso', head)`` (``agents.base``).
+
+    With ``config.joint_step`` the actor's optimizer trains the baseline head too (one Adam
+    over the summed loss) and the baseline's changes nothing and keeps no state.
+    """
     obs_shape, action_dim = check_spaces(owner, config.network, obs_space, action_space)
     networks = make_agent_networks(config.network, action_dim)
     example = params_structure(networks, obs_shape, action_dim)
@@ -157,6 +175,10 @@ def onpolicy_parts(
         f"{head}_optimizer": make_loss_optimizer(example, ("torso", head), lr, eps)
         for head in heads
     }
+    if config.joint_step:
+        joint = ("torso", "actor", "baseline")
+        optimizers["actor_optimizer"] = make_loss_optimizer(example, joint, lr, eps)
+        optimizers["baseline_optimizer"] = optax.set_to_zero()
     return {"config": config, "networks": networks, "obs_shape": obs_shape,
             "action_dim": action_dim, **optimizers}  # fmt: skip
 
@@ -188,10 +210,11 @@ def clipped_gaussian_act(
 
 
 def policy_log_prob(
-    networks: Networks, params: Params, obs: jax.Array, action: jax.Array, per_dimension: bool
+    networks: Networks, params: Params, f_s: jax.Array, action: jax.Array, per_dimension: bool
 ) -> tuple[jax.Array, jax.Array]:
-    """``(log pi(a|s), log_std)``: log-probs ``[B]`` (joint) or ``[B, A]``, log-std ``[B, A]``."""
-    mean, log_std = networks.actor(params, obs)
+    """``(log pi(a|s), log_std)`` from torso features ``f_s [B, F]``: log-probs ``[B]``
+    (joint) or ``[B, A]``, log-std ``[B, A]``."""
+    mean, log_std = networks.actor_apply(params, f_s)
     log_pi = gaussian_log_prob_per_dim(action, mean, log_std)
     return (log_pi if per_dimension else jnp.sum(log_pi, axis=-1)), log_std
 
@@ -222,25 +245,73 @@ def baseline_loss(
     return mse_loss(networks.value(params, batch.obs), batch.target), {}
 
 
+def _actor_loss_on_images(
+    params: Params, actor_loss: ActorLoss, networks: Networks, obs: jax.Array
+) -> tuple[jax.Array, Metrics]:
+    return actor_loss(params, networks.features(params, obs))
+
+
 def actor_then_baseline_step(
     state: Any,
-    actor_loss: Callable[[Params], tuple[jax.Array, Metrics]],
+    actor_loss: ActorLoss,
     actor_optimizer: optax.GradientTransformation,
     baseline_optimizer: optax.GradientTransformation,
     networks: Networks,
     batch: SeasonBatch,
 ) -> tuple[Any, Metrics]:
-    """One actor step on ``actor_loss(params)``, then one baseline step on ``batch`` (the
-    original's order). ``state`` has ``params``, ``actor_opt_state``, ``baseline_opt_state``.
+    """One actor step on ``actor_loss``, then one baseline step on ``batch`` (the original's
+    order). ``state`` has ``params``, ``actor_opt_state``, ``baseline_opt_state``.
     """
     params, actor_opt, _, actor_aux = gradient_step(
-        actor_loss, actor_optimizer, state.params, state.actor_opt_state
-    )
+        _actor_loss_on_images, actor_optimizer, state.params, state.actor_opt_state,
+        actor_loss, networks, batch.obs,
+    )  # fmt: skip
     params, baseline_opt, value_loss, _ = gradient_step(
         baseline_loss, baseline_optimizer, params, state.baseline_opt_state, networks, batch
     )
     state = state.replace(params=params, actor_opt_state=actor_opt, baseline_opt_state=baseline_opt)
     return state, {**prefixed(actor_aux, "actor"), "baseline/loss": value_loss}
+
+
+def _joint_loss(
+    params: Params,
+    actor_loss: ActorLoss,
+    networks: Networks,
+    batch: SeasonBatch,
+    baseline_coef: float,
+) -> tuple[jax.Array, tuple[Metrics, jax.Array]]:
+    """``L_actor + c_V mean((G^lambda - V(s))^2)`` with the torso run once on ``batch.obs``."""
+    f_s = networks.features(params, batch.obs)
+    actor, actor_aux = actor_loss(params, f_s)
+    value = mse_loss(networks.value_apply(params, f_s), batch.target)
+    return actor + baseline_coef * value, (actor_aux, value)
+
+
+def joint_step(
+    state: Any,
+    actor_loss: ActorLoss,
+    optimizer: optax.GradientTransformation,
+    networks: Networks,
+    batch: SeasonBatch,
+    baseline_coef: float,
+) -> tuple[Any, Metrics]:
+    """One step of ``optimizer`` (on ``state.actor_opt_state``) on the joint loss
+    ``L_actor + baseline_coef * L_V`` (Stable-Baselines3's PPO, with ``vf_coef``)."""
+    params, opt_state, _, (actor_aux, value_loss) = gradient_step(
+        _joint_loss, optimizer, state.params, state.actor_opt_state,
+        actor_loss, networks, batch, baseline_coef,
+    )  # fmt: skip
+    state = state.replace(params=params, actor_opt_state=opt_state)
+    return state, {**prefixed(actor_aux, "actor"), "baseline/loss": value_loss}
+
+
+def minibatch_step(agent: Any, state: Any, actor_loss: ActorLoss, batch: SeasonBatch):
+    """The configured minibatch step of a PPO or IPG ``agent`` (module docstring)."""
+    if agent.config.joint_step:
+        return joint_step(state, actor_loss, agent.actor_optimizer, agent.networks, batch,
+                          agent.config.baseline_coef)  # fmt: skip
+    return actor_then_baseline_step(state, actor_loss, agent.actor_optimizer,
+                                    agent.baseline_optimizer, agent.networks, batch)  # fmt: skip
 
 
 def season_advantages(
@@ -288,7 +359,8 @@ def make_season_batch(
         target: ``[T, E]`` lambda-returns.
     """
     obs, action = flatten_season((rollout.obs, rollout.action))
-    log_pi_old, _ = policy_log_prob(networks, params, obs, action, per_dimension)
+    f_s = networks.features(params, obs)
+    log_pi_old, _ = policy_log_prob(networks, params, f_s, action, per_dimension)
     return SeasonBatch(
         obs=obs,
         action=action,

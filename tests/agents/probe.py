@@ -1,7 +1,7 @@
 """A minimal host loop on the cheap ImageReach task, for the agents' learning tests.
 
 Not the training harness (that is ``jaxvis/training``): just enough to collect time-major
-rollouts and to score a deterministic policy.
+rollouts and to score a deterministic policy; and the tree comparison the agents' tests share.
 """
 
 from __future__ import annotations
@@ -43,6 +43,12 @@ def reach_ipg_config(num_envs: int, steps: int, epochs: int, replay_batch: int, 
         gamma=0.9,
         gae_lambda=0.9,
     )
+
+
+def leaves_differ(a, b) -> bool:
+    """Whether any leaf of two same-structure trees differs."""
+    pairs = zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
+    return not all(bool(np.all(np.asarray(x) == np.asarray(y))) for x, y in pairs)
 
 
 def make_reach_env(num_envs: int, env_kwargs: dict | None = None):

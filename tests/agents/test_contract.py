@@ -55,6 +55,9 @@ def obs_space(net: str) -> gymnasium.spaces.Box:
 
 
 def make_agent(algo: str, net: str):
+    """``algo`` is sac, ppo or ipg; ``ppo+joint``/``ipg+joint`` take the joint minibatch step."""
+    algo, _, variant = algo.partition("+")
+    joint = {"joint_step": variant == "joint"}
     fields = {**SMALL, **FEATURE_NETS[net]}
     if algo == "sac":
         network = NetworkConfig(**fields, heads=("actor", "critic"), policy="tanh_gaussian")
@@ -63,11 +66,11 @@ def make_agent(algo: str, net: str):
     if algo == "ppo":
         network = NetworkConfig(**fields, heads=("actor", "baseline"))
         config = PPOConfig(network=network, season_steps=T * E, num_epochs=EPOCHS,
-                           num_minibatches=2)  # fmt: skip
+                           num_minibatches=2, **joint)  # fmt: skip
         return make_ppo(config, obs_space(net), ACTION_SPACE)
     network = NetworkConfig(**fields, heads=("actor", "critic", "baseline"), num_q=1)
     config = IPGConfig(network=network, season_steps=T * E, num_epochs=EPOCHS, num_minibatches=2,
-                       replay_batch_size=B)  # fmt: skip
+                       replay_batch_size=B, **joint)  # fmt: skip
     return make_ipg(config, obs_space(net), ACTION_SPACE)
 
 
@@ -95,6 +98,7 @@ def transitions(seed: int, lead: tuple[int, ...], net: str, terminal: bool = Fal
 
 
 def make_batch(algo: str, net: str, seed: int = 0, terminal: bool = False):
+    algo = algo.partition("+")[0]
     if algo == "sac":
         return transitions(seed, (B,), net, terminal)
     rollout = transitions(seed, (T, E), net, terminal)
@@ -104,6 +108,7 @@ def make_batch(algo: str, net: str, seed: int = 0, terminal: bool = False):
 
 
 CASES = [(algo, net) for algo in ("sac", "ppo", "ipg") for net in FEATURE_NETS]
+CASES += [(f"{algo}+joint", net) for algo in ("ppo", "ipg") for net in ("plain", "goal")]
 
 
 @pytest.fixture(scope="module", params=CASES, ids=["-".join(case) for case in CASES])
@@ -191,7 +196,7 @@ def test_value_loss_falls_on_a_fixed_batch(case):
     losses = []
     for i in range(8):
         state, metrics = update(state, batch, jax.random.key(i))
-        losses.append(float(metrics[LOSS_NAME[algo]]))
+        losses.append(float(metrics[LOSS_NAME[algo.partition("+")[0]]]))
     assert np.mean(losses[-3:]) < losses[0], losses
 
 

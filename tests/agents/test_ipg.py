@@ -9,8 +9,9 @@ import gymnasium
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 import pytest
-from probe import Collector, make_reach_env, reach_ipg_config, success_rate
+from probe import Collector, leaves_differ, make_reach_env, reach_ipg_config, success_rate
 
 from jaxvis import replay
 from jaxvis.agents.ipg import IPGBatch, IPGConfig, ipg_critic_loss, ipg_policy_loss, make_ipg
@@ -75,11 +76,6 @@ def make_batch(seed: int = 0) -> IPGBatch:
     return IPGBatch(make_transitions(seed, (T, E)), make_transitions(seed + 100, (EPOCHS, REPLAY)))
 
 
-def leaves_differ(a, b) -> bool:
-    pairs = zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
-    return not all(bool(jnp.all(x == y)) for x, y in pairs)
-
-
 # ---- config ----------------------------------------------------------------------------------
 
 
@@ -91,6 +87,8 @@ def leaves_differ(a, b) -> bool:
         ({"off_policy_scale": "half"}, r"IPGConfig.off_policy_scale='half'.*'correct'"),
         ({"replay_batch_size": 0}, r"IPGConfig.replay_batch_size=0"),
         ({"gamma": 2.0}, r"IPGConfig.gamma=2.0"),
+        ({"joint_step": "yes"}, r"IPGConfig.joint_step='yes' .*True or False"),
+        ({"baseline_coef": -1}, r"IPGConfig.baseline_coef=-1 .*a float > 0"),
         ({"num_minibatches": 3}, r"IPGConfig.season_steps=8"),
         ({"network": small_network(num_q=2)}, r"IPGConfig.network.num_q=2 .*allowed: 1"),
         ({"network": small_network(heads=("actor", "baseline"))}, r"network.heads"),
@@ -209,13 +207,42 @@ def test_dpg_term_trains_the_torso_through_mu_only_by_default():
         agent = make_agent(nu=1.0, dpg_through_critic_state=through_state)
         params = agent.init(jax.random.key(0)).params
         season = agent._season_batch(params, batch.rollout)
-        grad_fn = jax.grad(ipg_policy_loss, has_aux=True)
-        grads[through_state], _ = grad_fn(
-            params, agent.networks, season, batch.replay.obs[0], agent.config
-        )
+
+        def loss(p, agent=agent, season=season):
+            f_s = agent.networks.features(p, season.obs)
+            return ipg_policy_loss(p, f_s, agent.networks, season, batch.replay.obs[0],
+                                   agent.config)  # fmt: skip
+
+        grads[through_state], _ = jax.grad(loss, has_aux=True)(params)
     # Same actor-head gradient (it only enters through mu), different torso gradient.
     chex.assert_trees_all_close(grads[False]["actor"], grads[True]["actor"], rtol=1e-5)
     assert leaves_differ(grads[False]["torso"], grads[True]["torso"])
+
+
+def test_joint_step_adds_the_weighted_baseline_loss_and_leaves_the_critic_alone():
+    """One on-policy minibatch step with ``joint_step``: Adam's update of
+    ``grad(L_IPG + 0.5 L_V)`` (written with the image-level baseline) on torso, actor and
+    baseline; the critic and its Adam state only move in the per-epoch critic step."""
+    agent = make_agent(joint_step=True, num_minibatches=1)
+    state, batch = agent.init(jax.random.key(0)), make_batch()
+    season = agent._season_batch(state.params, batch.rollout)
+    replay_obs = batch.replay.obs[0]
+
+    def reference_loss(params):
+        f_s = agent.networks.features(params, season.obs)
+        actor, _ = ipg_policy_loss(params, f_s, agent.networks, season, replay_obs, agent.config)
+        value = jnp.mean(jnp.square(season.target - agent.networks.value(params, season.obs)))
+        return actor + 0.5 * value
+
+    grads = jax.grad(reference_loss)(state.params)
+    # The DPG term reaches the critic's params through Q(s, mu(s)); only its own loss trains it.
+    grads["critic"] = jax.tree.map(jnp.zeros_like, grads["critic"])
+    adam = optax.adam(agent.config.learning_rate, eps=agent.config.adam_eps)
+    updates, _ = adam.update(grads, adam.init(state.params), state.params)
+    expected = optax.apply_updates(state.params, updates)
+    new, _ = jax.jit(agent._onpolicy_step)(replay_obs, state, season)
+    chex.assert_trees_all_close(new.params, expected, rtol=1e-5, atol=1e-7)
+    chex.assert_trees_all_equal(new.critic_opt_state, state.critic_opt_state)
 
 
 @pytest.mark.parametrize("control", [False, True])

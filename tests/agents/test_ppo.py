@@ -9,8 +9,9 @@ import gymnasium
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 import pytest
-from probe import Collector, make_reach_env, success_rate
+from probe import Collector, leaves_differ, make_reach_env, success_rate
 
 from jaxvis.agents.onpolicy import make_season_batch, minibatch_indices, season_advantages
 from jaxvis.agents.ppo import PPOConfig, make_ppo, ppo_actor_loss
@@ -72,6 +73,8 @@ def make_rollout(seed: int = 0, steps: int = T, envs: int = E) -> Transition:
         ({"learning_rate": 0.0}, r"PPOConfig.learning_rate=0.0"),
         ({"clip_epsilon": -0.2}, r"PPOConfig.clip_epsilon=-0.2"),
         ({"entropy_coef": -1.0}, r"PPOConfig.entropy_coef=-1.0"),
+        ({"joint_step": 1}, r"PPOConfig.joint_step=1 is not allowed; allowed: True or False"),
+        ({"baseline_coef": 0.0}, r"PPOConfig.baseline_coef=0.0 .*a float > 0"),
         ({"num_epochs": 0}, r"PPOConfig.num_epochs=0 .*an int >= 1"),
         ({"num_minibatches": 3}, r"PPOConfig.season_steps=8 .*multiple of num_minibatches=3"),
         ({"network": small_network(policy="tanh_gaussian")}, r"network.policy='tanh_gaussian'"),
@@ -89,6 +92,7 @@ def test_defaults_and_paper_table():
     assert (config.gamma, config.learning_rate, config.gae_lambda) == (0.993, 2e-4, 0.7)
     assert (config.season_steps, config.num_epochs, config.num_minibatches) == (1024, 20, 8)
     assert (config.clip_epsilon, config.entropy_coef, config.adam_eps) == (0.2, 0.0, 1e-7)
+    assert (config.joint_step, config.baseline_coef) == (False, 0.5)  # the original's two steps
     assert config.network.heads == ("actor", "baseline")
     paper = PPOConfig.paper_table(num_epochs=5)
     assert (paper.gamma, paper.learning_rate, paper.num_epochs) == (0.995, 0.002, 5)
@@ -200,15 +204,47 @@ def test_losses_fall_on_a_fixed_season(per_dimension):
     state, rollout = agent.init(jax.random.key(0)), make_rollout()
     adv, target = season_advantages(agent.networks, state.params, rollout, 0.9, 0.7, False)
     season = make_season_batch(agent.networks, state.params, rollout, adv, target, per_dimension)
-    actor_before, _ = ppo_actor_loss(state.params, agent.networks, season, agent.config)
+
+    def actor_loss(params):
+        f_s = agent.networks.features(params, season.obs)
+        return ppo_actor_loss(params, f_s, agent.networks, season, agent.config)[0]
+
+    actor_before = actor_loss(state.params)
     value_losses = []
     for i in range(3):
         state, metrics = update(state, rollout, jax.random.key(i))
         value_losses.append(float(metrics["baseline/loss"]))
     # The surrogate starts at -mean(normalised A) = 0 and falls as the ratios move with A.
-    actor_after, _ = ppo_actor_loss(state.params, agent.networks, season, agent.config)
+    actor_after = actor_loss(state.params)
     assert float(actor_after) < float(actor_before) - 1e-3
     assert value_losses[-1] < value_losses[0]
+
+
+def test_joint_step_is_one_adam_step_on_actor_plus_weighted_baseline_loss():
+    """Cross-check against the sum written with the image-level heads (torso run twice) and
+    a fresh ``optax.adam``: one step moves torso, actor and baseline by Adam's update of
+    ``grad(L_actor + 0.5 L_V)``, and the default two-step update lands elsewhere."""
+    agent = make_agent(joint_step=True, num_minibatches=1, num_epochs=1)
+    state, rollout = agent.init(jax.random.key(0)), make_rollout()
+    season, _ = agent.prepare(state, rollout, jax.random.key(1))
+
+    def reference_loss(params):
+        f_s = agent.networks.features(params, season.obs)
+        actor, _ = ppo_actor_loss(params, f_s, agent.networks, season, agent.config)
+        value = jnp.mean(jnp.square(season.target - agent.networks.value(params, season.obs)))
+        return actor + 0.5 * value
+
+    grads = jax.grad(reference_loss)(state.params)
+    adam = optax.adam(agent.config.learning_rate, eps=agent.config.adam_eps)
+    updates, _ = adam.update(grads, adam.init(state.params), state.params)
+    expected = optax.apply_updates(state.params, updates)
+    new, metrics = jax.jit(agent._minibatch_step)(state, season)
+    chex.assert_trees_all_close(new.params, expected, rtol=1e-5, atol=1e-7)
+    assert jax.tree.leaves(new.baseline_opt_state) == []  # no second optimiser
+    two_step = make_agent(num_minibatches=1, num_epochs=1)
+    old, _ = jax.jit(two_step._minibatch_step)(two_step.init(jax.random.key(0)), season)
+    assert leaves_differ(old.params["torso"], new.params["torso"])
+    assert set(metrics) >= {"actor/loss", "baseline/loss"}
 
 
 def test_act_shapes_bounds_and_deterministic_mode():

@@ -38,7 +38,6 @@ from jaxvis.agents.base import gradient_step, polyak_update, scan_epochs
 from jaxvis.agents.ipg.config import IPGConfig
 from jaxvis.agents.onpolicy import (
     SeasonBatch,
-    actor_then_baseline_step,
     check_rollout,
     clipped_gaussian_act,
     clipped_mean,
@@ -46,6 +45,7 @@ from jaxvis.agents.onpolicy import (
     flatten_season,
     init_params,
     make_season_batch,
+    minibatch_step,
     onpolicy_parts,
     policy_log_prob,
     policy_stats,
@@ -116,6 +116,7 @@ def control_variate(
 
 def ipg_policy_loss(
     params: Params,
+    f_s: jax.Array,
     networks: Networks,
     batch: SeasonBatch,
     replay_obs: jax.Array,
@@ -124,10 +125,11 @@ def ipg_policy_loss(
     """Actor loss ``(1 - nu) L_clip - b mean_{s~R} Q_w(s, mu(s)) - c_H H(pi)``.
 
     ``losses.policy.ipg_actor_loss`` with ``b = config.off_policy_weight``; ``batch`` is an
-    on-policy minibatch ``[B]``, ``replay_obs`` the epoch's replay states ``[B']``.
+    on-policy minibatch ``[B]`` with torso features ``f_s [B, F]``, ``replay_obs`` the
+    epoch's replay states ``[B']``.
     """
     per_dim = config.per_dimension_ratio
-    log_pi, log_std = policy_log_prob(networks, params, batch.obs, batch.action, per_dim)
+    log_pi, log_std = policy_log_prob(networks, params, f_s, batch.action, per_dim)
     f_replay = networks.features(params, replay_obs)
     # The DPG gradient is grad_a Q * grad_theta mu: the critic's state input is a constant
     # unless the original's extra path (torso trained to inflate Q) is asked for.
@@ -252,7 +254,8 @@ class IPGAgent:
     def _onpolicy_step(
         self, replay_obs: jax.Array, state: IPGState, batch: SeasonBatch
     ) -> tuple[IPGState, Metrics]:
-        """One actor step, then one baseline step (the original's order)."""
+        """One actor step, then one baseline step (the original's order), or the joint step
+        (``onpolicy.minibatch_step``)."""
         actor_loss = partial(
             ipg_policy_loss,
             networks=self.networks,
@@ -260,9 +263,7 @@ class IPGAgent:
             replay_obs=replay_obs,
             config=self.config,
         )
-        return actor_then_baseline_step(
-            state, actor_loss, self.actor_optimizer, self.baseline_optimizer, self.networks, batch
-        )
+        return minibatch_step(self, state, actor_loss, batch)
 
     def _critic_step(self, state: IPGState, replay: Transition) -> tuple[IPGState, jax.Array]:
         """One TD(0) step on the replay batch, then the polyak step of the target."""

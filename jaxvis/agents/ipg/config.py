@@ -33,6 +33,11 @@ class IPGConfig:
     entropy_coef: float = 0.0  # entropy bonus weight in the actor loss (original: none)
     per_dimension_ratio: bool = False  # one ratio per action dim (original) vs joint (standard)
     time_limit_as_terminal: bool = False  # no GAE bootstrap through truncation (original: True)
+    # One Adam step per minibatch on actor loss + baseline_coef * baseline loss, the torso run
+    # once (Stable-Baselines3, CleanRL), instead of the original's actor step then baseline
+    # step with an Adam each: about half the compute per minibatch (opt-in, not the spec).
+    joint_step: bool = False
+    baseline_coef: float = 0.5  # weight of the baseline loss in the joint step (SB3 vf_coef)
     nu: float = 0.2  # interpolation weight of the off-policy DPG term (original, Gu et al.)
     control_variate: bool = False  # learning signal A - A_w, off-policy weight 1 (original off)
     off_policy_scale: str = "correct"  # 'original' divides the weight by the replay batch

@@ -24,12 +24,12 @@ from flax import struct
 from jaxvis.agents.base import scan_epochs
 from jaxvis.agents.onpolicy import (
     SeasonBatch,
-    actor_then_baseline_step,
     check_rollout,
     clipped_gaussian_act,
     finish_season,
     init_params,
     make_season_batch,
+    minibatch_step,
     onpolicy_parts,
     policy_log_prob,
     policy_stats,
@@ -60,14 +60,15 @@ class PPOState:
 
 
 def ppo_actor_loss(
-    params: Params, networks: Networks, batch: SeasonBatch, config: PPOConfig
+    params: Params, f_s: jax.Array, networks: Networks, batch: SeasonBatch, config: PPOConfig
 ) -> tuple[jax.Array, Metrics]:
-    """``L_clip - c_H H(pi)`` on a minibatch ``[B]`` (Schulman et al. 2017, eqs. 7 and 9).
+    """``L_clip - c_H H(pi)`` on a minibatch ``[B]`` (Schulman et al. 2017, eqs. 7 and 9),
+    from the torso features ``f_s [B, F]`` of ``batch.obs``.
 
     Returns the scalar loss and ``{'loss', 'approx_kl', 'clip_fraction', 'entropy'}``.
     """
     per_dim = config.per_dimension_ratio
-    log_pi, log_std = policy_log_prob(networks, params, batch.obs, batch.action, per_dim)
+    log_pi, log_std = policy_log_prob(networks, params, f_s, batch.action, per_dim)
     surrogate = clipped_surrogate_loss(
         log_pi, batch.log_pi_old, batch.signal, config.clip_epsilon, per_dim
     )
@@ -146,13 +147,12 @@ class PPOAgent:
         return finish_season(state, metrics)
 
     def _minibatch_step(self, state: PPOState, batch: SeasonBatch) -> tuple[PPOState, Metrics]:
-        """One actor step, then one baseline step (the original's order)."""
+        """One actor step, then one baseline step (the original's order), or the joint step
+        (``onpolicy.minibatch_step``)."""
         actor_loss = partial(
             ppo_actor_loss, networks=self.networks, batch=batch, config=self.config
         )
-        return actor_then_baseline_step(
-            state, actor_loss, self.actor_optimizer, self.baseline_optimizer, self.networks, batch
-        )
+        return minibatch_step(self, state, actor_loss, batch)
 
 
 def make_ppo(

@@ -31,6 +31,11 @@ class PPOConfig:
     entropy_coef: float = 0.0  # entropy bonus weight (original c2 = 0)
     per_dimension_ratio: bool = False  # one ratio per action dim (original) vs joint (standard)
     time_limit_as_terminal: bool = False  # no bootstrap through truncation (original: True)
+    # One Adam step per minibatch on actor loss + baseline_coef * baseline loss, the torso run
+    # once (Stable-Baselines3, CleanRL), instead of the original's actor step then baseline
+    # step with an Adam each: about half the compute per minibatch (opt-in, not the spec).
+    joint_step: bool = False
+    baseline_coef: float = 0.5  # weight of the baseline loss in the joint step (SB3 vf_coef)
 
     def __post_init__(self) -> None:
         check_onpolicy_fields(self)
