@@ -3,9 +3,11 @@ of the bare vector env's random-action steps/s on the same envs, measured in one
 
 Training steps/s is the trainer's own ``steps_per_s`` (env steps of a season over the time of
 its collection and update, validation excluded) of the last of ``--seasons`` seasons, so the
-first season's compilation is left out. The bare env is the same number of sub-envs stepped
-with random actions, lockstep (gymnasium's ``AsyncVectorEnv``) and ready-first (``EnvPool``,
-what the trainer uses for PPO and IPG; SAC updates between steps, so it steps in lockstep).
+first season's compilation is left out. The trainer's ``update_s`` splits that time: seconds of
+gradient updates, and the steps/s of the rest (env stepping and acting). The bare env is the
+same number of sub-envs stepped with random actions, lockstep (gymnasium's ``AsyncVectorEnv``)
+and ready-first (``EnvPool``, what the trainer uses for PPO and IPG; SAC updates between
+steps, so it steps in lockstep).
 ``ppo+joint`` and ``ipg+joint`` are PPO and IPG with ``agent.joint_step=true`` (one Adam step
 per minibatch on the summed actor and baseline losses, as Stable-Baselines3 takes, instead of
 the original's two).
@@ -61,13 +63,16 @@ def train_jaxvis(
     return wall, rows
 
 
-def training_rate(algo: str, env: str, envs: int, season_steps: int, seasons: int) -> float:
-    """The trainer's ``steps_per_s`` in its last season (1 seed, ``envs`` sub-envs); ``algo``
-    is ``sac``, ``ppo``, ``ipg``, or ``ppo+joint``/``ipg+joint`` (module docstring)."""
+def training_rate(
+    algo: str, env: str, envs: int, season_steps: int, seasons: int
+) -> tuple[float, float]:
+    """The trainer's ``steps_per_s`` and ``update_s`` (seconds of gradient updates) in its
+    last season (1 seed, ``envs`` sub-envs); ``algo`` is ``sac``, ``ppo``, ``ipg``, or
+    ``ppo+joint``/``ipg+joint`` (module docstring)."""
     name, _, variant = algo.partition("+")
     sets = ("agent.joint_step=true",) if variant == "joint" else ()
     _, rows = train_jaxvis(name, env, envs, season_steps, seasons, sets)
-    return float(rows[-1]["steps_per_s"])
+    return float(rows[-1]["steps_per_s"]), float(rows[-1]["update_s"])
 
 
 def main() -> None:
@@ -92,13 +97,18 @@ def main() -> None:
         "lockstep": vector_rate(env_id, args.envs, "gymnasium", args.seconds),
         "ready-first": vector_rate(env_id, args.envs, "pool", args.seconds),
     }
-    rows = [(f"bare env, {name}", rate, rate / bare["ready-first"]) for name, rate in bare.items()]
+    rows = [(f"bare env, {name}", rate, rate / bare["ready-first"], "", "")
+            for name, rate in bare.items()]  # fmt: skip
+    steps = args.season_steps * args.envs
     for algo in algos:
-        rate = training_rate(algo, env_id, args.envs, args.season_steps, args.seasons)
-        rows.append((f"{algo} training", rate, rate / bare["ready-first"]))
-    print("| what | env steps/s | fraction of bare ready-first |\n|---|---|---|")
-    for name, rate, fraction in rows:
-        print(f"| {name} | {rate:.2f} | {fraction:.2f} |")
+        rate, update = training_rate(algo, env_id, args.envs, args.season_steps, args.seasons)
+        rest = steps / (steps / rate - update)  # steps/s while not updating: stepping, acting
+        rows.append((f"{algo} training", rate, rate / bare["ready-first"], f"{update:.1f}",
+                     f"{rest:.2f}"))  # fmt: skip
+    print("| what | env steps/s | fraction of bare ready-first | update s per season | "
+          "steps/s outside the update |\n|---|---|---|---|---|")  # fmt: skip
+    for name, rate, fraction, update, rest in rows:
+        print(f"| {name} | {rate:.2f} | {fraction:.2f} | {update} | {rest} |")
     print(f"\n(measured in {time.perf_counter() - start:.0f} s)")
 
 

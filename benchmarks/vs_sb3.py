@@ -21,10 +21,13 @@ envs in lockstep (``SubprocVecEnv``) where jaxvis steps PPO's ready-first. jaxvi
 play one validation episode per season and save a checkpoint at the end; both wall times
 include building the envs and the model.
 
+``ppo-joint`` is jaxvis PPO with ``joint_step`` (one Adam step on actor loss + 1.0 x value
+loss per minibatch, SB3's form with the ``vf_coef=1.0`` used here) against the same SB3 PPO.
+
 SB3 refuses the original SAC schedule (20 gradient steps every 20 finished episodes) with more
 than one env, so the ``sac`` rows need ``--envs 1`` (on both sides).
 
-    python benchmarks/vs_sb3.py --env kuka --algos ppo --envs 2 --steps 1024
+    python benchmarks/vs_sb3.py --env kuka --algos ppo,ppo-joint --envs 2 --steps 1024
     python benchmarks/vs_sb3.py --env kuka --algos sac --envs 1 --steps 512
     python benchmarks/vs_sb3.py --env racecar --algos ppo,sac,sac-per-step --envs 2 --steps 1024
     python benchmarks/vs_sb3.py --learner-only
@@ -51,12 +54,13 @@ from training_vs_env import train_jaxvis
 from update_throughput import ACTION, BATCH, OBS, SEASON, build, timed
 from update_throughput import transitions as random_transitions
 
-from jaxvis.agents import PPOConfig, SACConfig
+from jaxvis.agents import PPOConfig, SACConfig, make_ppo
 from jaxvis.networks import NetworkConfig
 from jaxvis.training.config import ENV_ALIASES
 from jaxvis.training.updates import make_update
 
 NET = NetworkConfig()
+JOINT_SETS = ("agent.joint_step=true", "agent.baseline_coef=1.0")  # SB3's PPO step, vf_coef 1
 # The schedules compared: jaxvis --set overrides and SB3 keyword arguments for the same work.
 SAC_SCHEDULES = {
     "sac": (("agent.schedule=episodes",), {"train_freq": (20, "episode"), "gradient_steps": 20}),
@@ -116,7 +120,7 @@ def sb3_model(algo: str, env, season: int = SEASON):
     docstring)."""
     common = {"features_extractor_class": PaperTorso, "activation_fn": torch.nn.ReLU,
               "share_features_extractor": True, "optimizer_kwargs": {"eps": 1e-7}}  # fmt: skip
-    if algo == "ppo":
+    if algo in ("ppo", "ppo-joint"):
         ppo = PPOConfig()
         return PPO("CnnPolicy", env, learning_rate=ppo.learning_rate,
                    n_steps=season // env.num_envs, batch_size=season // ppo.num_minibatches,
@@ -151,12 +155,14 @@ def train_sb3(algo: str, env_id: str, envs: int, steps: int) -> tuple[float, int
 
 
 def jaxvis_sets(algo: str) -> tuple[str, ...]:
+    if algo == "ppo-joint":
+        return JOINT_SETS
     return SAC_SCHEDULES[algo][0] if algo in SAC_SCHEDULES else ()
 
 
 def compare(env_id: str, algo: str, envs: int, steps: int) -> dict[str, float]:
     """Alternately: jaxvis (1 season of ``steps`` env steps), then SB3 on the same work."""
-    base = "sac" if algo in SAC_SCHEDULES else algo
+    base = "sac" if algo in SAC_SCHEDULES else "ppo"
     ours, rows = train_jaxvis(base, env_id, envs, steps // envs, 1, jaxvis_sets(algo))
     theirs, updates = train_sb3(algo, env_id, envs, steps)
     rate = float(rows[-1]["steps_per_s"])
@@ -165,9 +171,11 @@ def compare(env_id: str, algo: str, envs: int, steps: int) -> dict[str, float]:
 
 def learner_row(algo: str, env, rng: np.random.Generator, reps: int) -> tuple[float, float]:
     """(jaxvis ms, SB3 ms) per gradient step of ``algo`` on fixed random Kuka batches: SAC
-    5 steps on replay batches of 128, PPO one epoch of a 1024-step season in minibatches of
-    128, each through the library's own update code."""
-    agent, batch = build(algo, 1, 5, rng)
+    5 steps on replay batches of 128, PPO (``ppo-joint``: with ``joint_step``) one epoch of a
+    1024-step season in minibatches of 128, each through the library's own update code."""
+    agent, batch = build(algo.partition("-")[0], 1, 5, rng)
+    if algo == "ppo-joint":
+        agent = make_ppo(PPOConfig(num_epochs=1, joint_step=True, baseline_coef=1.0), OBS, ACTION)
     update = make_update(agent, "sequential", "auto")
     states = jax.vmap(agent.init)(jax.random.split(jax.random.key(0), 1))
     one, keys = jax.tree.map(lambda x: x[None], batch), jax.random.split(jax.random.key(1), 1)
@@ -219,8 +227,8 @@ def fill_sb3(model, algo: str, rng: np.random.Generator) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="kuka", help="env id or alias (default kuka)")
-    parser.add_argument("--algos", default="ppo,sac", help="ppo, sac (original schedule), "
-                        "sac-per-step; comma-separated")  # fmt: skip
+    parser.add_argument("--algos", default="ppo,sac", help="ppo, ppo-joint, sac (original "
+                        "schedule), sac-per-step; comma-separated")  # fmt: skip
     parser.add_argument("--envs", type=int, default=2, help="sub-envs on both sides")
     parser.add_argument("--steps", type=int, default=1024, help="env steps per run")
     parser.add_argument("--learner-only", action="store_true", help="only the learner table")
@@ -233,7 +241,8 @@ def main() -> None:
         print("| learner, per gradient step | jaxvis (ms) | SB3 (ms) | jaxvis / SB3 |")
         print("|---|---|---|---|")
         rng, env = np.random.default_rng(0), DummyVecEnv([_RandomImageEnv])
-        labels = {"sac": "SAC step (critic, actor, alpha)", "ppo": "PPO minibatch step"}
+        labels = {"sac": "SAC step (critic, actor, alpha)", "ppo": "PPO minibatch step",
+                  "ppo-joint": "PPO minibatch step, joint_step"}  # fmt: skip
         for algo, label in labels.items():
             ours, theirs = learner_row(algo, env, rng, args.reps)
             print(f"| {label}, batch 128 | {ours:.1f} | {theirs:.1f} | {ours / theirs:.2f} |",
@@ -241,8 +250,8 @@ def main() -> None:
         return
     algos = args.algos.split(",")
     for algo in algos:  # before any run: a bad name must not cost a finished comparison
-        if algo not in ("ppo", *SAC_SCHEDULES):
-            parser.error(f"--algos: {algo!r} is not one of ppo, sac, sac-per-step")
+        if algo not in ("ppo", "ppo-joint", *SAC_SCHEDULES):
+            parser.error(f"--algos: {algo!r} is not one of ppo, ppo-joint, sac, sac-per-step")
     if "sac" in algos and args.envs != 1:
         parser.error(f"--algos sac needs --envs 1 (got {args.envs}): SB3 trains on finished "
                      "episodes only with one env")  # fmt: skip

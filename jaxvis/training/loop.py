@@ -68,7 +68,7 @@ LOSS_COLUMNS = {
     ),
     "sac": ("critic/loss", "critic/q_mean", "actor/loss", "actor/entropy", "alpha/loss", "alpha"),
 }
-TAIL_COLUMNS = ("steps_per_s", "wall_time")
+TAIL_COLUMNS = ("steps_per_s", "update_s", "wall_time")
 EVAL_SEED_OFFSET = 10_000_000  # evaluation env seeds never overlap the training envs'
 
 
@@ -140,6 +140,7 @@ class Trainer:
         self.checkpoints = Checkpointer(self.run_dir / "checkpoints")
         self.counters = new_counters(cfg.seeds)
         self.stop_signal: int | None = None
+        self.update_seconds = 0.0  # seconds of gradient updates in the running season
 
     def initial_state(self) -> LearnerState:
         example = example_transition(
@@ -190,6 +191,7 @@ class Trainer:
         """One season; returns the new state and the per-seed metrics row ``{name: [S]}``."""
         cfg, counters = self.config, self.counters
         season, start = counters["season"], time.perf_counter()
+        self.update_seconds = 0.0  # the learners block on their metrics, so this is compute
         steps = cfg.season_steps // cfg.envs_per_seed
         seed = cfg.seed + season * self.env.num_envs
         if self.ready_first:
@@ -202,7 +204,9 @@ class Trainer:
             hook = functools.partial(self._on_step, holder, progress)
             rows, stats = self.collector.collect(state.agent, _act_keys(state), steps, seed, hook)
             state = holder["state"]
+        update_start = time.perf_counter()
         state, losses = self.learner.season_update(state, rows, counters)
+        self.update_seconds += time.perf_counter() - update_start
         train_time = time.perf_counter() - start
         val_seed = cfg.seed + EVAL_SEED_OFFSET + season * self.eval_env.num_envs
         goals = self.her is not None
@@ -223,7 +227,9 @@ class Trainer:
     ) -> Any:
         if getattr(self.learner, "updates_during_season", False):
             self.counters["episodes_now"] = list(np.add(self.counters["episodes"], stats.count()))
+            update_start = time.perf_counter()
             holder["state"] = self.learner.on_step(holder["state"], rows, self.counters)
+            self.update_seconds += time.perf_counter() - update_start
         self._on_recv(progress, len(rows) * self.env.num_envs)
         return holder["state"].agent
 
@@ -262,6 +268,7 @@ class Trainer:
                 for k in LOSS_COLUMNS[cfg.algo]
             },
             "steps_per_s": np.full(cfg.seeds, steps * self.env.num_envs / train_time),
+            "update_s": np.full(cfg.seeds, self.update_seconds),
             "wall_time": np.full(cfg.seeds, c["wall_time"]),
         }
 

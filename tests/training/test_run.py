@@ -31,7 +31,7 @@ ALGO_SETS = {
     "sac": ["--set", "agent.batch_size=16", "--set", "agent.warmup_steps=16",
             "--set", "agent.episodes_per_update=1", "--set", "agent.gradient_steps=2"],
 }  # fmt: skip
-VOLATILE = {"steps_per_s", "wall_time"}  # timings differ between runs
+VOLATILE = {"steps_per_s", "update_s", "wall_time"}  # timings differ between runs
 
 
 def train(config, paths) -> int:
@@ -77,6 +77,9 @@ def test_cli_trains_two_seeds_and_writes_finite_metrics(tmp_path, algo, extra):
     for row in rows:
         for name, value in row.items():
             assert value != "" and math.isfinite(float(value)), (name, value)
+        # The season's update seconds: within the run's wall time; SAC may be in warm-up.
+        update_s, wall = float(row["update_s"]), float(row["wall_time"])
+        assert 0.0 <= update_s <= wall and (update_s > 0.0 or algo == "sac"), row
     assert (out / "config.json").is_file() and any((out / "tensorboard").iterdir())
 
 
