@@ -7,7 +7,8 @@ first season's compilation is left out. The trainer's ``update_s`` splits that t
 gradient updates, and the steps/s of the rest (env stepping and acting). The bare env is the
 same number of sub-envs stepped with random actions, lockstep (gymnasium's ``AsyncVectorEnv``)
 and ready-first (``EnvPool``, what the trainer uses for PPO and IPG; SAC updates between
-steps, so it steps in lockstep).
+steps, so it steps in lockstep); "in seasons" is the trainer's own ready-first collection with
+random actions (``season_rate``), which adds the season structure to the ready-first row.
 ``ppo+joint`` and ``ipg+joint`` are PPO and IPG with ``agent.joint_step=true`` (one Adam step
 per minibatch on the summed actor and baseline losses, as Stable-Baselines3 takes, instead of
 the original's two).
@@ -27,8 +28,11 @@ import time
 from pathlib import Path
 
 import jax
+import numpy as np
 from env_throughput import vector_rate
 
+from jaxvis.envs.vector import make_vector_env
+from jaxvis.training.collect import Collector
 from jaxvis.training.config import ENV_ALIASES, build_run_config
 from jaxvis.training.loop import run_training
 
@@ -61,6 +65,28 @@ def train_jaxvis(
         with open(Path(run_dir) / "metrics.csv", newline="") as handle:
             rows = list(csv.DictReader(handle))
     return wall, rows
+
+
+def season_rate(env_id: str, envs: int, season_steps: int, seconds: float) -> float:
+    """Random-action steps/s of the trainer's own ready-first collection, for at least
+    ``seconds``: seasons of ``season_steps`` steps per sub-env, every sub-env reset at the
+    season start and done after its last step while the others finish theirs. The env limit
+    under the season structure, without a policy."""
+    env = make_vector_env(env_id, 1, envs, backend="pool")
+    rng, shape = np.random.default_rng(0), env.single_action_space.shape
+
+    def random_act(states, obs, keys, steps):  # Collector's ActFn: actions [S, E, A]
+        return rng.uniform(-1, 1, (*obs.shape[:2], *shape)).astype(np.float32)
+
+    collector = Collector(env, random_act, num_seeds=1)
+    try:
+        steps, start = 0, time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            collector.collect_ready_first(None, None, season_steps, seed=steps)
+            steps += season_steps * envs
+        return steps / (time.perf_counter() - start)
+    finally:
+        env.close()
 
 
 def training_rate(
@@ -96,6 +122,7 @@ def main() -> None:
     bare = {
         "lockstep": vector_rate(env_id, args.envs, "gymnasium", args.seconds),
         "ready-first": vector_rate(env_id, args.envs, "pool", args.seconds),
+        "ready-first in seasons": season_rate(env_id, args.envs, args.season_steps, args.seconds),
     }
     rows = [(f"bare env, {name}", rate, rate / bare["ready-first"], "", "")
             for name, rate in bare.items()]  # fmt: skip

@@ -13,13 +13,13 @@ PPO: season (rollout) size, epochs, minibatch size, gamma, GAE lambda, clip 0.2,
 bonus, advantages normalised, no gradient clipping; SAC: replay 20000, batch 128, warm-up
 steps, gamma, polyak 0.995 (tau 0.005), learned temperature from 0.2, target entropy -|A|.
 What differs, by design of each library: SB3's PPO takes one Adam step on the summed actor +
-value loss (jaxvis: one per loss), its SAC critic concatenates features and action before the
-128-64 layers (jaxvis: 32-32 state and 32 action branches first), its convs pad 2 on every
-side (jaxvis: TF "SAME"), its SAC trains the shared torso through the actor loss (jaxvis:
-through the critic loss; one backward pass through it per step either way), and it steps its
-envs in lockstep (``SubprocVecEnv``) where jaxvis steps PPO's ready-first. jaxvis runs also
-play one validation episode per season and save a checkpoint at the end; both wall times
-include building the envs and the model.
+value loss (jaxvis: one per loss, unless ``ppo-joint``), its SAC critic concatenates features
+and action before the 128-64 layers (jaxvis: 32-32 state and 32 action branches first), its
+convs pad 2 on every side (jaxvis: TF "SAME"), its SAC trains the shared torso through the
+actor loss (jaxvis: through the critic loss; one backward pass through it per step either
+way), and it steps its envs in lockstep (``SubprocVecEnv``) where jaxvis steps PPO's
+ready-first. jaxvis runs also play one validation episode per season and save a checkpoint at
+the end; both wall times include building the envs and the model.
 
 ``ppo-joint`` is jaxvis PPO with ``joint_step`` (one Adam step on actor loss + 1.0 x value
 loss per minibatch, SB3's form with the ``vf_coef=1.0`` used here) against the same SB3 PPO.

@@ -513,7 +513,11 @@ def test_learns_image_reach_with_a_progress_reward():
     "reward), alpha decays towards 0 and the policy collapses onto that flat Q. Measured "
     "deterministic success 0.02-0.08 (random ~0.08) at 16k-20k env steps with step_size "
     "0.3, ratio 0.5, batch 64/128, initial alpha 0.2/0.05/0.01, fixed alpha 0.01; "
-    "actor_trains_torso=True diverges (Q ~ -400). See the shaped test for what does learn.",
+    "actor_trains_torso=True diverges (Q ~ -400). Also 0.00-0.10 with log_std_init 0 and "
+    "2000 warm-up steps (fixed alpha 0.01 or 0.05, learned alpha, the original's Q widths, "
+    "up to 30k env steps) and for SAC+HER future on "
+    "ImageReachGoal (20k steps); the critic separates states near the target (Q 0.6 on "
+    "success steps, 0.18 elsewhere) but not actions. See the shaped test for what learns.",
 )
 def test_learns_sparse_image_reach():
     """Budget: 16000 env steps (8 envs), 7872 updates of batch 64, about 60 s of one core."""
