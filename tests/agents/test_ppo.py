@@ -263,13 +263,15 @@ def test_act_shapes_bounds_and_deterministic_mode():
 
 REACH_ENVS, REACH_STEPS, REACH_SEASONS = 32, 16, 100
 # Scored on the default ImageReach (step 0.15): uniform random actions succeed in 9.5 % of
-# episodes there (400 episodes). Measured 0.26 with this seed.
+# episodes there (400 episodes). Measured with this seed: 0.26 with the original's two steps
+# per minibatch (33 s), 0.54 with joint_step (21 s).
 PPO_REACH_THRESHOLD = 0.2
 
 
 @pytest.mark.slow
 @pytest.mark.learning
-def test_ppo_learns_image_reach():
+@pytest.mark.parametrize("joint_step", [False, True], ids=["two-steps", "joint-step"])
+def test_ppo_learns_image_reach(joint_step):
     """Budget: 100 seasons of 32 envs x 16 steps (51 200 env steps), about 60 s of CPU."""
     env = make_reach_env(REACH_ENVS, {"step_size": 0.3})
     network = NetworkConfig(
@@ -288,6 +290,7 @@ def test_ppo_learns_image_reach():
         learning_rate=1e-3,
         gamma=0.9,
         gae_lambda=0.9,
+        joint_step=joint_step,
     )
     agent = make_ppo(config, env.single_observation_space, env.single_action_space)
     key, init_key = jax.random.split(jax.random.key(0))
@@ -299,5 +302,6 @@ def test_ppo_learns_image_reach():
         key, update_key = jax.random.split(key)
         state, _ = update(state, rollout, update_key)
     rate = success_rate(agent, state, episodes=50)
-    print(f"PPO ImageReach: success {rate:.2f} after {time.perf_counter() - start:.0f} s")
+    print(f"PPO ({joint_step=}) ImageReach: success {rate:.2f} after "
+          f"{time.perf_counter() - start:.0f} s")  # fmt: skip
     assert rate >= PPO_REACH_THRESHOLD
