@@ -9,7 +9,7 @@ same number of sub-envs stepped with random actions, lockstep (gymnasium's ``Asy
 and ready-first (``EnvPool``, what the trainer uses for PPO and IPG; SAC updates between
 steps, so it steps in lockstep); "in seasons" is the trainer's own ready-first collection with
 random actions (``season_rate``), which adds the season structure to the ready-first row.
-``ppo+joint`` and ``ipg+joint`` are PPO and IPG with ``agent.joint_step=true`` (one Adam step
+``ppo-joint`` and ``ipg-joint`` are PPO and IPG with ``agent.joint_step=true`` (one Adam step
 per minibatch on the summed actor and baseline losses, as Stable-Baselines3 takes, instead of
 the original's two).
 
@@ -36,7 +36,7 @@ from jaxvis.training.collect import Collector
 from jaxvis.training.config import ENV_ALIASES, build_run_config
 from jaxvis.training.loop import run_training
 
-ALGOS = ("ppo", "ppo+joint", "ipg", "ipg+joint", "sac")
+ALGOS = ("ppo", "ppo-joint", "ipg", "ipg-joint", "sac")
 
 
 def train_jaxvis(
@@ -94,8 +94,8 @@ def training_rate(
 ) -> tuple[float, float]:
     """The trainer's ``steps_per_s`` and ``update_s`` (seconds of gradient updates) in its
     last season (1 seed, ``envs`` sub-envs); ``algo`` is ``sac``, ``ppo``, ``ipg``, or
-    ``ppo+joint``/``ipg+joint`` (module docstring)."""
-    name, _, variant = algo.partition("+")
+    ``ppo-joint``/``ipg-joint`` (module docstring)."""
+    name, _, variant = algo.partition("-")
     sets = ("agent.joint_step=true",) if variant == "joint" else ()
     _, rows = train_jaxvis(name, env, envs, season_steps, seasons, sets)
     return float(rows[-1]["steps_per_s"]), float(rows[-1]["update_s"])
