@@ -3,7 +3,8 @@
 Forward + backward (gradient of a mean-square loss on the 64 features with respect to every
 parameter) of 3 x [conv 5x5 stride 2 + ReLU] (16/32/32 filters) -> Dense 128-128-64 on a batch
 of uint8 48x48x3 frames; median of ``--reps`` calls after a warm-up. Rows:
-- jaxvis's own torso (``jaxvis.networks``, with its per-channel affine);
+- jaxvis's own torso (``jaxvis.networks``, with its per-channel affine), its conv blocks run
+  on all frames in one call and in chunks of ``CHUNKS`` frames (``NetworkConfig.conv_chunk``);
 - the same layers in plain JAX with ``lax.conv_general_dilated`` in NHWC and in NCHW, as
   im2col from 25 strided slices and one matmul, and with ``conv_general_dilated_patches``;
 - the NHWC row again in subprocesses under each ``XLA_FLAGS`` setting in ``FLAGS``;
@@ -29,6 +30,7 @@ from jaxvis.networks import NetworkConfig, make_networks
 
 FILTERS, HIDDEN, FRAME = (16, 32, 32), (128, 128, 64), (48, 48, 3)
 NHWC, NCHW = ("NHWC", "HWIO", "NHWC"), ("NCHW", "HWIO", "NCHW")
+CHUNKS = (0, 8, 16, 32, 64)
 FLAGS = (
     "--xla_cpu_use_onednn=true",
     "--xla_cpu_experimental_onednn_custom_call=true",
@@ -101,8 +103,8 @@ def jax_ms(torso, params, obs, reps: int) -> float:
     return 1e3 * timed(lambda: step(params), reps)
 
 
-def jaxvis_ms(obs: jax.Array, reps: int) -> float:
-    nets = make_networks(NetworkConfig(), action_dim=3)
+def jaxvis_ms(obs: jax.Array, reps: int, conv_chunk: int) -> float:
+    nets = make_networks(NetworkConfig(conv_chunk=conv_chunk), action_dim=3)
     params = nets.init(jax.random.key(0), obs[:1], jnp.zeros((1, 3)))
 
     def torso(torso_params, x):
@@ -149,7 +151,10 @@ def main() -> None:
     print(f"jax {jax.__version__} ({jax.default_backend()}), batch {args.batch}, "
           f"median of {args.reps}\n")  # fmt: skip
     print("| variant | forward + backward (ms) |\n|---|---|")
-    print(f"| jaxvis torso (NHWC, with the per-channel affine) | {jaxvis_ms(obs, args.reps):.1f} |")
+    for chunk in CHUNKS:
+        calls = "one call" if chunk == 0 else f"chunks of {chunk} frames"
+        print(f"| jaxvis torso (NHWC, with the per-channel affine), {calls} | "
+              f"{jaxvis_ms(obs, args.reps, chunk):.1f} |", flush=True)  # fmt: skip
     for name in CONVS:
         print(f"| plain JAX, {name} | {jax_ms(plain_torso(name), params, obs, args.reps):.1f} |",
               flush=True)  # fmt: skip

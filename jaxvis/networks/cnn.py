@@ -108,6 +108,10 @@ class FeatureNetwork(nn.Module):
         attention, arch, spatial, norm: see :class:`ConvBlock`.
         frame_stack: ``S``; 1 means the input has no frame axis.
         lstm_units: 0 for no LSTM, else the LSTM width (requires ``frame_stack > 1``).
+        conv_chunk: frames per call of the conv blocks (the frames of all batch and stack
+            axes are split into consecutive chunks and the outputs concatenated); 0 runs
+            them on all frames at once. Ignored with ``norm='batch'``, whose statistics
+            are over the whole batch.
     """
 
     conv_filters: Sequence[int] = (16, 32, 32)
@@ -118,15 +122,15 @@ class FeatureNetwork(nn.Module):
     norm: NormName = "affine"
     frame_stack: int = 1
     lstm_units: int = 0
+    conv_chunk: int = 0
 
     @nn.compact
     def __call__(self, obs: jax.Array, train: bool = False) -> jax.Array:
         """Maps ``uint8 [..., (S,) H, W, 3]`` to ``float32 [..., hidden[-1]]``."""
         frame_rank = 3 if self.frame_stack == 1 else 4
         self._check_input(obs, frame_rank)
-        x = obs.astype(jnp.float32) / 255.0
-        for i, filters in enumerate(self.conv_filters):
-            x = ConvBlock(
+        blocks = [
+            ConvBlock(
                 filters,
                 self.attention,
                 self.arch,
@@ -134,7 +138,10 @@ class FeatureNetwork(nn.Module):
                 self.norm,
                 pool=self.lstm_units > 0,
                 name=f"block_{i}",
-            )(x, train)
+            )
+            for i, filters in enumerate(self.conv_filters)
+        ]
+        x = self._conv_blocks(blocks, obs.astype(jnp.float32) / 255.0, train)
         batch_shape = obs.shape[: obs.ndim - frame_rank]
         if self.lstm_units > 0:
             x = x.reshape(*batch_shape, self.frame_stack, -1)
@@ -142,6 +149,22 @@ class FeatureNetwork(nn.Module):
         else:
             x = x.reshape(*batch_shape, -1)
         return MLP(self.hidden, name="mlp")(x)
+
+    def _conv_blocks(self, blocks: list[ConvBlock], x: jax.Array, train: bool) -> jax.Array:
+        """The conv blocks on ``x [..., H, W, C]`` -> ``[..., h, w, C']``; with more than
+        ``conv_chunk`` frames, on consecutive chunks of the flattened frames."""
+
+        def apply(x: jax.Array) -> jax.Array:
+            for block in blocks:
+                x = block(x, train)
+            return x
+
+        chunk, frames = self.conv_chunk, x.reshape(-1, *x.shape[-3:])
+        if chunk == 0 or frames.shape[0] <= chunk or self.norm == "batch":
+            return apply(x)
+        parts = [apply(frames[i : i + chunk]) for i in range(0, frames.shape[0], chunk)]
+        out = jnp.concatenate(parts)
+        return out.reshape(*x.shape[:-3], *out.shape[1:])
 
     def _check_input(self, obs: jax.Array, frame_rank: int) -> None:
         """Raises ValueError on a float input (it would skip the /255) or a wrong stack size."""

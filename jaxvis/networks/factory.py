@@ -41,6 +41,10 @@ NORMS = ("auto", "affine", "batch", "none")
 POLICIES = ("clipped_gaussian", "tanh_gaussian")
 HEADS = ("actor", "critic", "baseline")
 TORSOS = ("cnn", "mlp")
+# XLA:CPU's backward convolutions of the paper's torso, 48x48 frames, per 128 frames
+# (forward + backward): 54 ms in one call, 28 ms in chunks of 32, 29 ms of 16, 36 ms of 8
+# (benchmarks/conv_variants.py). Accelerators have no such cache cliff; they get one call.
+CPU_CONV_CHUNK = 32
 _WIDTH_FIELDS = (
     "vector_hidden",
     "conv_filters",
@@ -90,6 +94,9 @@ class NetworkConfig:
     lstm_units: int = 7  # LSTM width; 7 as the original (stack_size)
     conv_filters: tuple[int, ...] = (16, 32, 32)  # filters of the 5x5 stride-2 conv blocks
     torso_hidden: tuple[int, ...] = (128, 128, 64)  # Dense widths; last = feature size
+    # Frames per call of the conv blocks (0: all at once; None: CPU_CONV_CHUNK on the CPU
+    # backend, 0 on accelerators). Same function and params; only the speed changes.
+    conv_chunk: int | None = None
     # Heads (SPEC section 3; original-code-notes 2).
     heads: tuple[str, ...] = HEADS  # which heads get params: 'actor', 'critic', 'baseline'
     policy: str = "clipped_gaussian"  # PPO/IPG tanh*bound mean | 'tanh_gaussian' (SAC)
@@ -115,6 +122,11 @@ class NetworkConfig:
             _check_positive_int(f"NetworkConfig.{name}", getattr(self, name))
         for name in _WIDTH_FIELDS:
             _check_widths(name, getattr(self, name))
+        chunk = self.conv_chunk
+        if not (chunk is None or (type(chunk) is int and chunk >= 0)):
+            raise ValueError(
+                f"NetworkConfig.conv_chunk={chunk!r} is not allowed; allowed: None or int >= 0"
+            )
         if not self.heads or any(h not in HEADS for h in self.heads):
             raise ValueError(
                 f"NetworkConfig.heads={self.heads!r} is not allowed; allowed: a non-empty "
@@ -142,6 +154,13 @@ class NetworkConfig:
         if self.norm != "auto":
             return self.norm
         return "none" if self.use_lstm else "affine"
+
+    @property
+    def resolved_conv_chunk(self) -> int:
+        """Frames per conv call actually used: ``None`` picks by the default JAX backend."""
+        if self.conv_chunk is not None:
+            return self.conv_chunk
+        return CPU_CONV_CHUNK if jax.default_backend() == "cpu" else 0
 
     @property
     def obs_rank(self) -> int:
@@ -237,9 +256,12 @@ class Networks:
         """Post-softmax attention weights of every conv block, first block first.
 
         Row-wise: ``[..., (S,) h_k, w_k, w_k]`` per block ``k``; spatial:
-        ``[..., (S,) h_k*w_k, h_k*w_k]``. Empty with ``attention='none'``.
+        ``[..., (S,) h_k*w_k, h_k*w_k]``. Empty with ``attention='none'``. The torso runs
+        unchunked here (``conv_chunk=0``) so that each block sows its scores once.
         """
-        _, state = self.torso.apply(self._torso_variables(params), obs, mutable=["intermediates"])
+        chunked = isinstance(self.torso, FeatureNetwork)
+        whole = self.torso.clone(conv_chunk=0) if chunked else self.torso
+        _, state = whole.apply(self._torso_variables(params), obs, mutable=["intermediates"])
         blocks = state.get("intermediates", {})
         names = sorted(blocks, key=lambda name: int(name.split("_")[-1]))
         return tuple(blocks[name]["attention"]["scores"][0] for name in names)
@@ -312,6 +334,7 @@ def make_networks(config: NetworkConfig, action_dim: int) -> Networks:
             norm=config.resolved_norm,
             frame_stack=config.frame_stack,
             lstm_units=config.lstm_units if config.use_lstm else 0,
+            conv_chunk=config.resolved_conv_chunk,
         )
     )
     actor = GaussianActorHead(

@@ -109,7 +109,11 @@ def _run_with_delta(
     with nn.intercept_methods(_block_interceptor(block, delta, seen)):
         action = action_fn(obs)
     if len(seen) != 1:
-        raise ValueError(f"conv block {block!r} ran {len(seen)} times in action_fn; expected 1")
+        raise ValueError(
+            f"conv block {block!r} ran {len(seen)} times in action_fn; expected 1 (a torso "
+            "built with NetworkConfig.conv_chunk splits more frames than that into chunks; "
+            "use conv_chunk=0)"
+        )
     return jnp.sum(action), seen[0]
 
 

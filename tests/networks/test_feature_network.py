@@ -1,5 +1,7 @@
 """Torso shapes, flatten sizes, parameter counts and the CNN-LSTM recurrence."""
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -118,3 +120,41 @@ def test_batch_norm_option(kuka_obs):
     _, updates = net.apply(variables, kuka_obs, train=True, mutable=["batch_stats"])
     mean = updates["batch_stats"]["block_0"]["norm"]["mean"]
     assert np.all(np.isfinite(mean)) and np.any(mean != 0)
+
+
+def _conv_count(net: FeatureNetwork, variables, obs) -> int:
+    return str(jax.make_jaxpr(lambda v: net.apply(v, obs))(variables)).count("conv_general")
+
+
+CHUNKED = [
+    # (module kwargs, obs shape, chunk, conv calls = 3 blocks x ceil(frames / chunk))
+    ({}, (2, 35, 16, 16, 3), 32, 3 * 3),  # 70 frames: 32 + 32 + 6
+    ({"frame_stack": 3, "attention": "luong"}, (5, 3, 16, 16, 3), 4, 3 * 4),  # 15 frames
+    ({"frame_stack": 3, "lstm_units": 7, "norm": "none"}, (4, 3, 16, 16, 3), 5, 3 * 3),
+]
+
+
+@pytest.mark.parametrize(("kwargs", "shape", "chunk", "convs"), CHUNKED)
+def test_conv_chunks_give_the_same_features_and_gradients(images, kwargs, shape, chunk, convs):
+    whole, chunked = FeatureNetwork(**kwargs), FeatureNetwork(**kwargs, conv_chunk=chunk)
+    obs = images(shape)
+    variables = whole.init(jax.random.key(0), obs)
+    assert jax.tree.structure(chunked.init(jax.random.key(0), obs)) == jax.tree.structure(variables)
+    assert _conv_count(whole, variables, obs) == 3
+    assert _conv_count(chunked, variables, obs) == convs
+
+    def loss(net, v):
+        return jnp.sum(jnp.sin(net.apply(v, obs)))
+
+    np.testing.assert_allclose(chunked.apply(variables, obs), whole.apply(variables, obs),
+                               rtol=1e-5, atol=1e-6)  # fmt: skip
+    grads = [jax.grad(partial(loss, net))(variables) for net in (chunked, whole)]
+    jax.tree.map(partial(np.testing.assert_allclose, rtol=1e-4, atol=1e-6), *grads)
+
+
+def test_conv_chunks_are_not_used_with_batch_norm(images):
+    # Batch statistics are over the whole batch, so the frames must go through in one call.
+    net = FeatureNetwork(norm="batch", conv_chunk=2)
+    obs = images((6, 16, 16, 3))
+    variables = net.init(jax.random.key(0), obs)
+    assert _conv_count(net, variables, obs) == 3

@@ -55,6 +55,9 @@ def _build(**overrides):
         ("torso_hidden", ()),
         ("heads", ("actor", "q")),
         ("action_bound", 0.0),
+        ("conv_chunk", -1),
+        ("conv_chunk", True),
+        ("conv_chunk", 8.0),
     ],
 )
 def test_config_rejects_bad_field(field, value):
@@ -71,6 +74,10 @@ def test_config_rules():
     assert NetworkConfig(frame_stack=7, use_lstm=True).resolved_norm == "none"
     assert NetworkConfig(norm="batch").resolved_norm == "batch"
     assert not NetworkConfig(critic_sees_goal=True).critic_goal
+    assert jax.default_backend() == "cpu"  # the suite runs on the CPU
+    assert NetworkConfig().resolved_conv_chunk == 32
+    assert NetworkConfig(conv_chunk=0).resolved_conv_chunk == 0
+    assert make_networks(NetworkConfig(conv_chunk=5), ACTION_DIM).torso.conv_chunk == 5
 
 
 def test_default_params_layout_and_head_counts():
@@ -208,6 +215,9 @@ def test_attention_scores_are_retrievable():
     ]
     nets, params, obs, _ = _build()
     assert nets.attention_scores(params, obs) == ()
+    # A chunking torso (1 frame per conv call here) still gives every frame's scores.
+    nets, params, obs, _ = _build(attention="luong", conv_chunk=1)
+    assert [s.shape for s in nets.attention_scores(params, obs)][0] == (2, 24, 24, 24)
 
 
 def test_batch_norm_statistics_and_mask():

@@ -90,6 +90,15 @@ def test_actor_grad_cam_on_the_networks(images, goal, cam_shape):
     assert np.all(np.isfinite(cam)) and np.all(cam >= 0) and np.any(cam > 0)
 
 
+def test_grad_cam_refuses_a_torso_that_ran_in_chunks(images):
+    config = NetworkConfig(attention="luong", conv_chunk=1, **TINY)
+    networks = make_agent_networks(config, 2)
+    obs = images((2, 16, 16, 3))  # 2 frames, so 2 calls of each block
+    params = networks.init(jax.random.key(1), obs, jnp.zeros((2, 2)))
+    with pytest.raises(ValueError, match="ran 2 times.*conv_chunk=0"):
+        action_grad_cam(lambda x: networks.actor(params, x)[0], obs, "block_2")
+
+
 def test_upsample_keeps_a_constant_map_constant():
     np.testing.assert_allclose(upsample(jnp.full((2, 3, 3), 0.5), (12, 12)), 0.5)
     assert upsample(jnp.zeros((2, 2)), (16, 16)).shape == (16, 16)
