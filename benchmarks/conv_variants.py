@@ -27,10 +27,11 @@ from jax import lax
 from update_throughput import timed
 
 from jaxvis.networks import NetworkConfig, make_networks
+from jaxvis.networks.cnn import auto_conv_chunk
 
 FILTERS, HIDDEN, FRAME = (16, 32, 32), (128, 128, 64), (48, 48, 3)
 NHWC, NCHW = ("NHWC", "HWIO", "NHWC"), ("NCHW", "HWIO", "NCHW")
-CHUNKS = (0, 8, 16, 32, 64)
+CHUNKS = (0, 8, 16, 32, 64, None)  # None: the default, cnn.auto_conv_chunk
 FLAGS = (
     "--xla_cpu_use_onednn=true",
     "--xla_cpu_experimental_onednn_custom_call=true",
@@ -103,7 +104,7 @@ def jax_ms(torso, params, obs, reps: int) -> float:
     return 1e3 * timed(lambda: step(params), reps)
 
 
-def jaxvis_ms(obs: jax.Array, reps: int, conv_chunk: int) -> float:
+def jaxvis_ms(obs: jax.Array, reps: int, conv_chunk: int | None) -> float:
     nets = make_networks(NetworkConfig(conv_chunk=conv_chunk), action_dim=3)
     params = nets.init(jax.random.key(0), obs[:1], jnp.zeros((1, 3)))
 
@@ -153,6 +154,8 @@ def main() -> None:
     print("| variant | forward + backward (ms) |\n|---|---|")
     for chunk in CHUNKS:
         calls = "one call" if chunk == 0 else f"chunks of {chunk} frames"
+        if chunk is None:
+            calls = f"chunks of {auto_conv_chunk(FRAME[:2])} frames (the default on the CPU)"
         print(f"| jaxvis torso (NHWC, with the per-channel affine), {calls} | "
               f"{jaxvis_ms(obs, args.reps, chunk):.1f} |", flush=True)  # fmt: skip
     for name in CONVS:

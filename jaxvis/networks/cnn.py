@@ -27,6 +27,21 @@ NormName = Literal["affine", "batch", "none"]
 # inference-mode BN (moving mean 0, variance 1) and `norm='batch'` its training mode.
 KERAS_BN_EPSILON = 1e-3
 KERAS_BN_MOMENTUM = 0.99
+# Pixels per conv call with conv_chunk=None on the CPU: 32 frames of 40x40, 22 of 48x48.
+# Forward + backward of the paper's torso on 128 frames (benchmarks/README.md): Kuka 48x48
+# 54.6 ms in one call, 30.1 ms in chunks of 22, 29.9 of 32; Racecar 40x40 32.6 against 18.1
+# ms in chunks of 32. Small frames gain little and compile longer per chunk (16x16, 8 filters,
+# 512 frames: 10.4 ms / 0.7 s compile in one call, 9.2 ms / 4.7 s in chunks of 32), so they
+# get chunks of the same pixel count (200 frames).
+CPU_CONV_CHUNK_PIXELS = 32 * 40 * 40
+
+
+def auto_conv_chunk(frame_hw: tuple[int, int]) -> int:
+    """Frames per conv call for ``conv_chunk=None``: the CPU's pixel budget in frames of
+    ``frame_hw`` on the CPU backend, 0 (one call) on accelerators, which have no such cliff."""
+    if jax.default_backend() != "cpu":
+        return 0
+    return max(1, CPU_CONV_CHUNK_PIXELS // (frame_hw[0] * frame_hw[1]))
 
 
 class ChannelAffine(nn.Module):
@@ -110,8 +125,8 @@ class FeatureNetwork(nn.Module):
         lstm_units: 0 for no LSTM, else the LSTM width (requires ``frame_stack > 1``).
         conv_chunk: frames per call of the conv blocks (the frames of all batch and stack
             axes are split into consecutive chunks and the outputs concatenated); 0 runs
-            them on all frames at once. Ignored with ``norm='batch'``, whose statistics
-            are over the whole batch.
+            them on all frames at once; None picks :func:`auto_conv_chunk`. Ignored with
+            ``norm='batch'``, whose statistics are over the whole batch.
     """
 
     conv_filters: Sequence[int] = (16, 32, 32)
@@ -122,7 +137,7 @@ class FeatureNetwork(nn.Module):
     norm: NormName = "affine"
     frame_stack: int = 1
     lstm_units: int = 0
-    conv_chunk: int = 0
+    conv_chunk: int | None = None
 
     @nn.compact
     def __call__(self, obs: jax.Array, train: bool = False) -> jax.Array:
@@ -160,6 +175,8 @@ class FeatureNetwork(nn.Module):
             return x
 
         chunk, frames = self.conv_chunk, x.reshape(-1, *x.shape[-3:])
+        if chunk is None:
+            chunk = auto_conv_chunk(x.shape[-3:-1])
         if chunk == 0 or frames.shape[0] <= chunk or self.norm == "batch":
             return apply(x)
         parts = [apply(frames[i : i + chunk]) for i in range(0, frames.shape[0], chunk)]

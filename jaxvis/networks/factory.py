@@ -41,10 +41,6 @@ NORMS = ("auto", "affine", "batch", "none")
 POLICIES = ("clipped_gaussian", "tanh_gaussian")
 HEADS = ("actor", "critic", "baseline")
 TORSOS = ("cnn", "mlp")
-# XLA:CPU's backward convolutions of the paper's torso, 48x48 frames, per 128 frames
-# (forward + backward): 54 ms in one call, 28 ms in chunks of 32, 29 ms of 16, 36 ms of 8
-# (benchmarks/conv_variants.py). Accelerators have no such cache cliff; they get one call.
-CPU_CONV_CHUNK = 32
 _WIDTH_FIELDS = (
     "vector_hidden",
     "conv_filters",
@@ -94,8 +90,8 @@ class NetworkConfig:
     lstm_units: int = 7  # LSTM width; 7 as the original (stack_size)
     conv_filters: tuple[int, ...] = (16, 32, 32)  # filters of the 5x5 stride-2 conv blocks
     torso_hidden: tuple[int, ...] = (128, 128, 64)  # Dense widths; last = feature size
-    # Frames per call of the conv blocks (0: all at once; None: CPU_CONV_CHUNK on the CPU
-    # backend, 0 on accelerators). Same function and params; only the speed changes.
+    # Frames per call of the conv blocks (0: all at once; None: cnn.auto_conv_chunk, 22
+    # Kuka or 32 Racecar frames on the CPU, one call on accelerators). Only the speed changes.
     conv_chunk: int | None = None
     # Heads (SPEC section 3; original-code-notes 2).
     heads: tuple[str, ...] = HEADS  # which heads get params: 'actor', 'critic', 'baseline'
@@ -154,13 +150,6 @@ class NetworkConfig:
         if self.norm != "auto":
             return self.norm
         return "none" if self.use_lstm else "affine"
-
-    @property
-    def resolved_conv_chunk(self) -> int:
-        """Frames per conv call actually used: ``None`` picks by the default JAX backend."""
-        if self.conv_chunk is not None:
-            return self.conv_chunk
-        return CPU_CONV_CHUNK if jax.default_backend() == "cpu" else 0
 
     @property
     def obs_rank(self) -> int:
@@ -334,7 +323,7 @@ def make_networks(config: NetworkConfig, action_dim: int) -> Networks:
             norm=config.resolved_norm,
             frame_stack=config.frame_stack,
             lstm_units=config.lstm_units if config.use_lstm else 0,
-            conv_chunk=config.resolved_conv_chunk,
+            conv_chunk=config.conv_chunk,
         )
     )
     actor = GaussianActorHead(

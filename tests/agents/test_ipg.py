@@ -276,9 +276,10 @@ REACH_ENVS, REACH_STEPS, REACH_SEASONS, REACH_EPOCHS, REACH_REPLAY = 32, 16, 100
 # Scored over 200 episodes on the default ImageReach (step 0.15), where uniform random actions
 # succeed in 9.5 % of episodes (400 episodes; 22 % at the training step 0.3, which is why the
 # score uses the default env). Measured 0.38 with this seed, then 0.28 once the replay buffer
-# stopped sampling transitions whose episode start was overwritten (HER); then, the same maths
-# summed in another order (the torso's conv chunks), 0.25 with seed 0 and 0.46 with seed 1,
-# against 0.27 and 0.29 unchunked: a single run moves this much with float rounding alone.
+# stopped sampling transitions whose episode start was overwritten (HER); 0.27 over 200
+# episodes (seed 0) and 0.29 (seed 1). The same maths summed in another order (the torso's
+# conv blocks forced into chunks of 32 frames) gave 0.25 and 0.46: one run moves this much
+# with float rounding alone, hence 200 episodes and a threshold of about twice random.
 IPG_REACH_THRESHOLD, IPG_REACH_EPISODES = 0.2, 200
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from jaxvis.networks import FeatureNetwork, KerasLSTMCell
+from jaxvis.networks.cnn import auto_conv_chunk
 
 KUKA = (48, 48, 3)
 RACECAR = (40, 40, 3)
@@ -150,6 +151,16 @@ def test_conv_chunks_give_the_same_features_and_gradients(images, kwargs, shape,
                                rtol=1e-5, atol=1e-6)  # fmt: skip
     grads = [jax.grad(partial(loss, net))(variables) for net in (chunked, whole)]
     jax.tree.map(partial(np.testing.assert_allclose, rtol=1e-4, atol=1e-6), *grads)
+
+
+def test_auto_conv_chunk_is_a_pixel_budget_on_the_cpu(images):
+    assert jax.default_backend() == "cpu"  # the suite runs on the CPU
+    # 51200 pixels per call: 32 Racecar frames (40 x 40), 22 Kuka (48 x 48), 200 of 16 x 16.
+    assert [auto_conv_chunk(hw) for hw in ((40, 40), (48, 48), (16, 16), (400, 400))] == [
+        32, 22, 200, 1,
+    ]  # fmt: skip
+    net, obs = FeatureNetwork(), images((33, *RACECAR))  # conv_chunk=None: 32 + 1 frames
+    assert _conv_count(net, net.init(jax.random.key(0), obs[:1]), obs) == 3 * 2
 
 
 def test_conv_chunks_are_not_used_with_batch_norm(images):

@@ -74,10 +74,8 @@ def test_config_rules():
     assert NetworkConfig(frame_stack=7, use_lstm=True).resolved_norm == "none"
     assert NetworkConfig(norm="batch").resolved_norm == "batch"
     assert not NetworkConfig(critic_sees_goal=True).critic_goal
-    assert jax.default_backend() == "cpu"  # the suite runs on the CPU
-    assert NetworkConfig().resolved_conv_chunk == 32
-    assert NetworkConfig(conv_chunk=0).resolved_conv_chunk == 0
     assert make_networks(NetworkConfig(conv_chunk=5), ACTION_DIM).torso.conv_chunk == 5
+    assert make_networks(NetworkConfig(), ACTION_DIM).torso.conv_chunk is None  # auto
 
 
 def test_default_params_layout_and_head_counts():
