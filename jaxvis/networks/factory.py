@@ -248,8 +248,8 @@ class Networks:
         ``[..., (S,) h_k*w_k, h_k*w_k]``. Empty with ``attention='none'``. The torso runs
         unchunked here (``conv_chunk=0``) so that each block sows its scores once.
         """
-        chunked = isinstance(self.torso, FeatureNetwork)
-        whole = self.torso.clone(conv_chunk=0) if chunked else self.torso
+        cnn = isinstance(self.torso, FeatureNetwork)
+        whole = self.torso.clone(conv_chunk=0) if cnn else self.torso
         _, state = whole.apply(self._torso_variables(params), obs, mutable=["intermediates"])
         blocks = state.get("intermediates", {})
         names = sorted(blocks, key=lambda name: int(name.split("_")[-1]))

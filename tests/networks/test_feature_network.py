@@ -127,11 +127,12 @@ def _conv_count(net: FeatureNetwork, variables, obs) -> int:
     return str(jax.make_jaxpr(lambda v: net.apply(v, obs))(variables)).count("conv_general")
 
 
+TINY = {"conv_filters": (4, 4, 4), "hidden": (8,)}
 CHUNKED = [
     # (module kwargs, obs shape, chunk, conv calls = 3 blocks x ceil(frames / chunk))
-    ({}, (2, 35, 16, 16, 3), 32, 3 * 3),  # 70 frames: 32 + 32 + 6
-    ({"frame_stack": 3, "attention": "luong"}, (5, 3, 16, 16, 3), 4, 3 * 4),  # 15 frames
-    ({"frame_stack": 3, "lstm_units": 7, "norm": "none"}, (4, 3, 16, 16, 3), 5, 3 * 3),
+    (TINY, (2, 35, 8, 8, 3), 32, 3 * 3),  # 70 frames: 32 + 32 + 6
+    ({**TINY, "frame_stack": 3, "attention": "luong"}, (5, 3, 8, 8, 3), 4, 3 * 4),  # 15 frames
+    ({**TINY, "frame_stack": 3, "lstm_units": 7, "norm": "none"}, (4, 3, 8, 8, 3), 5, 3 * 3),
 ]
 
 
@@ -144,12 +145,16 @@ def test_conv_chunks_give_the_same_features_and_gradients(images, kwargs, shape,
     assert _conv_count(whole, variables, obs) == 3
     assert _conv_count(chunked, variables, obs) == convs
 
-    def loss(net, v):
-        return jnp.sum(jnp.sin(net.apply(v, obs)))
+    @jax.jit
+    def features_and_grads(v):
+        def loss(net, v):
+            return jnp.sum(jnp.sin(net.apply(v, obs)))
 
-    np.testing.assert_allclose(chunked.apply(variables, obs), whole.apply(variables, obs),
-                               rtol=1e-5, atol=1e-6)  # fmt: skip
-    grads = [jax.grad(partial(loss, net))(variables) for net in (chunked, whole)]
+        grads = [jax.grad(partial(loss, net))(v) for net in (chunked, whole)]
+        return chunked.apply(v, obs), whole.apply(v, obs), grads
+
+    feat_chunked, feat_whole, grads = features_and_grads(variables)
+    np.testing.assert_allclose(feat_chunked, feat_whole, rtol=1e-5, atol=1e-6)
     jax.tree.map(partial(np.testing.assert_allclose, rtol=1e-4, atol=1e-6), *grads)
 
 
