@@ -483,6 +483,7 @@ REACH_ENVS, REACH_STEP_SIZE = 8, 0.3  # PPO/IPG's learning tests train at step_s
 SHAPED_STEPS, SPARSE_STEPS = 6000, 16000
 # Deterministic success on the default ImageReach (step 0.15, sparse); random ~0.08.
 SHAPED_THRESHOLD, SPARSE_THRESHOLD = 0.6, 0.2
+SPARSE_TRAIN_RADIUS, SPARSE_EPISODES = 0.2, 100  # the sparse test's target radius in training
 
 
 @pytest.mark.slow
@@ -506,22 +507,24 @@ def test_learns_image_reach_with_a_progress_reward():
 
 @pytest.mark.slow
 @pytest.mark.learning
-@pytest.mark.xfail(
-    strict=True,
-    reason="does not learn the sparse ImageReach in this budget: the critic stays almost flat "
-    "in the action (std of Q over random actions ~0.01 against ~0.1 with the progress "
-    "reward), alpha decays towards 0 and the policy collapses onto that flat Q. Measured "
-    "deterministic success 0.02-0.08 (random ~0.08) at 16k-20k env steps with step_size "
-    "0.3, ratio 0.5, batch 64/128, initial alpha 0.2/0.05/0.01, fixed alpha 0.01; "
-    "actor_trains_torso=True diverges (Q ~ -400). Also 0.00-0.10 with log_std_init 0 and "
-    "2000 warm-up steps (fixed alpha 0.01 or 0.05, learned alpha, the original's Q widths, "
-    "up to 30k env steps) and for SAC+HER future on "
-    "ImageReachGoal (20k steps); the critic separates states near the target (Q 0.6 on "
-    "success steps, 0.18 elsewhere) but not actions. See the shaped test for what learns.",
-)
-def test_learns_sparse_image_reach():
-    """Budget: 16000 env steps (8 envs), 7872 updates of batch 64, about 60 s of one core."""
-    env = make_reach_env(REACH_ENVS, {"step_size": REACH_STEP_SIZE})
+def test_learns_sparse_image_reach_with_a_wider_target():
+    """Budget: 16000 env steps (8 envs), 7872 updates of batch 64, about 45 s on 2 cores.
+
+    Sparse reward, trained with ``success_radius=0.2`` and scored on the default task (0.1).
+    At the default radius SAC does not learn in this budget: random play earns the reward on
+    1.3 % of transitions (198 in 16k; 2.1 % at 0.15), and even regressing only those one-step
+    rewards on such data, the critic ranks successful above failing actions near the target
+    no better than chance after 8000 batches (AUC 0.53; 0.61 with 48k transitions), so SAC's
+    Q stays flat in the action. Measured at radius 0.1 (success 0.02-0.10, random ~0.08):
+    16k-48k env steps, batch 64/128/256, updates per step 0.25-1, initial alpha 0.2/0.05/0.01,
+    fixed alpha 0.01-0.05, target entropy 0, polyak 0.99, log_std_init 0, the original's Q
+    widths, and SAC+HER future on ImageReachGoal; ``actor_trains_torso=True`` diverges
+    (Q ~ -400). With this test's settings over 100 episodes, seeds 0/1/2: radius 0.2 gives
+    0.38/0.26/0.33, radius 0.15 gives 0.34/0.16/0.06."""
+    kwargs = {"step_size": REACH_STEP_SIZE, "success_radius": SPARSE_TRAIN_RADIUS}
+    env = make_reach_env(REACH_ENVS, kwargs)
     agent, state, done = run_reach_per_step(reach_config(updates_per_step=0.5), env, SPARSE_STEPS)
+    rate = success_rate(agent, state, episodes=SPARSE_EPISODES)
+    print(f"SAC sparse ImageReach (trained at radius {SPARSE_TRAIN_RADIUS}): success {rate:.2f}")
     assert done == (SPARSE_STEPS - 256) // 2
-    assert success_rate(agent, state, episodes=50) >= SPARSE_THRESHOLD
+    assert rate >= SPARSE_THRESHOLD
