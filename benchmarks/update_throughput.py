@@ -6,7 +6,8 @@ One "update" is what the host calls once per schedule tick: SAC's ``update_many`
 IPG one season of 1024 steps with ``--epochs`` epochs of 8 minibatches (20 in the SPEC).
 Fewer steps and epochs keep the run short and scale every row of an algorithm alike. Every
 row goes through ``jaxvis.training.updates.make_update`` with ``--loop`` (default ``auto``:
-the host-driven epoch loop on the CPU, one scanned call elsewhere).
+the host-driven epoch loop on the CPU, one scanned call elsewhere). The 5 separate calls and
+the sequential path are timed in alternation; "paired" is the median of their per-rep ratios.
 
     python benchmarks/update_throughput.py --reps 1     # a few minutes on 2 cores
     python benchmarks/update_throughput.py --sac-steps 20 --epochs 20 --reps 3   # full size
@@ -66,7 +67,26 @@ def timed(call: Callable, reps: int) -> float:
     return statistics.median(times)
 
 
-def measure(algo: str, epochs: int, sac_steps: int, reps: int, loop: str) -> dict[str, float]:
+def timed_pair(first: Callable, second: Callable, reps: int) -> tuple[float, float, float]:
+    """Medians of ``first`` and ``second`` timed in alternation (the order swapped every rep,
+    so machine drift hits both alike), and the median of the per-rep ratios second/first."""
+    jax.block_until_ready((first(), second()))
+    times: list[tuple[float, float]] = []
+    for rep in range(reps):
+        pair = {}
+        for name, call in ((0, first), (1, second))[:: 1 if rep % 2 == 0 else -1]:
+            start = time.perf_counter()
+            jax.block_until_ready(call())
+            pair[name] = time.perf_counter() - start
+        times.append((pair[0], pair[1]))
+    firsts, seconds = zip(*times, strict=True)
+    ratio = statistics.median(b / a for a, b in times)
+    return statistics.median(firsts), statistics.median(seconds), ratio
+
+
+def measure(
+    algo: str, epochs: int, sac_steps: int, reps: int, vmap_reps: int, loop: str
+) -> dict[str, float]:
     rng = np.random.default_rng(0)
     agent, batch = build(algo, epochs, sac_steps, rng)
     keys = jax.random.split(jax.random.key(0), SEEDS)
@@ -77,11 +97,17 @@ def measure(algo: str, epochs: int, sac_steps: int, reps: int, loop: str) -> dic
                 for i in range(SEEDS)]  # fmt: skip
     one_batch = jax.tree.map(lambda x: x[None], batch)
     paths = {path: make_update(agent, path, loop) for path in ("vmap", "sequential")}
+    separate, sequential, ratio = timed_pair(
+        lambda: [one(s, one_batch, k) for s, k in per_seed],
+        lambda: paths["sequential"](states, stacked_batch, keys),
+        reps,
+    )
     return {
         "1 seed": timed(lambda: one(per_seed[0][0], one_batch, per_seed[0][1]), reps),
-        "5 separate calls": timed(lambda: [one(s, one_batch, k) for s, k in per_seed], reps),
-        "5 seeds sequential": timed(lambda: paths["sequential"](states, stacked_batch, keys), reps),
-        "5 seeds vmap": timed(lambda: paths["vmap"](states, stacked_batch, keys), reps),
+        "5 separate calls": separate,
+        "5 seeds sequential": sequential,
+        "paired sequential / separate": ratio,
+        "5 seeds vmap": timed(lambda: paths["vmap"](states, stacked_batch, keys), vmap_reps),
     }
 
 
@@ -90,7 +116,8 @@ def main() -> None:
     parser.add_argument("--algos", nargs="+", default=["sac", "ppo", "ipg"])
     parser.add_argument("--epochs", type=int, default=1, help="PPO/IPG epochs per season")
     parser.add_argument("--sac-steps", type=int, default=5, help="SAC gradient steps per call")
-    parser.add_argument("--reps", type=int, default=2)
+    parser.add_argument("--reps", type=int, default=2, help="timed calls per row")
+    parser.add_argument("--vmap-reps", type=int, default=1, help="timed vmap calls (slow)")
     parser.add_argument("--loop", default="auto", choices=UPDATE_LOOPS)
     args = parser.parse_args()
     default = resolve_seed_path("auto")
@@ -98,15 +125,15 @@ def main() -> None:
           f"default seed path here: {default}, update loop: "
           f"{resolve_update_loop(args.loop)}\n")  # fmt: skip
     print("| algo | 1 seed (s) | 5 separate (s) | 5 sequential (s) | 5 vmap (s) | "
-          "vmap / separate | sequential / separate | default / separate |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|")
+          "vmap / separate | sequential / separate | paired | default / separate |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|")
     for algo in args.algos:
-        t = measure(algo, args.epochs, args.sac_steps, args.reps, args.loop)
-        separate = t["5 separate calls"]
-        chosen = t[f"5 seeds {default}"]
+        t = measure(algo, args.epochs, args.sac_steps, args.reps, args.vmap_reps, args.loop)
+        separate, paired = t["5 separate calls"], t["paired sequential / separate"]
+        chosen = paired if default == "sequential" else t["5 seeds vmap"] / separate
         print(f"| {algo} | {t['1 seed']:.2f} | {separate:.2f} | {t['5 seeds sequential']:.2f} | "
               f"{t['5 seeds vmap']:.2f} | {t['5 seeds vmap'] / separate:.2f} | "
-              f"{t['5 seeds sequential'] / separate:.2f} | {chosen / separate:.2f} |",
+              f"{t['5 seeds sequential'] / separate:.2f} | {paired:.2f} | {chosen:.2f} |",
               flush=True)  # fmt: skip
 
 
