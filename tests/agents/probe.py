@@ -45,6 +45,22 @@ def reach_ipg_config(num_envs: int, steps: int, epochs: int, replay_batch: int, 
     )
 
 
+def reach_sac_network() -> NetworkConfig:
+    """The SAC networks of the ImageReach learning tests (``benchmarks/critic_probe.py``
+    measures their critic too): small widths, tanh-Gaussian actor at log-std -1."""
+    return NetworkConfig(
+        policy="tanh_gaussian",
+        heads=("actor", "critic"),
+        conv_filters=(8, 8, 8),
+        torso_hidden=(64, 32),
+        actor_hidden=(32,),
+        q_state_hidden=(32,),
+        q_action_hidden=(16,),
+        q_hidden=(32,),
+        log_std_init=-1.0,
+    )
+
+
 def leaves_differ(a, b) -> bool:
     """Whether any leaf of two same-structure trees differs."""
     pairs = zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)

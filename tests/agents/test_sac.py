@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from probe import REACH, Collector, make_reach_env, success_rate
+from probe import REACH, Collector, make_reach_env, reach_sac_network, success_rate
 
 from jaxvis.agents.sac import SACConfig, make_sac, updates_due
 from jaxvis.agents.sac.agent import soft_targets
@@ -395,17 +395,8 @@ def run_reach(config: SACConfig, iterations: int, num_envs: int = 8, steps: int 
 
 
 def reach_config(**overrides) -> SACConfig:
-    network = small_network(
-        conv_filters=(8, 8, 8),
-        torso_hidden=(64, 32),
-        actor_hidden=(32,),
-        q_state_hidden=(32,),
-        q_action_hidden=(16,),
-        q_hidden=(32,),
-        log_std_init=-1.0,
-    )
     fields = dict(
-        network=network,
+        network=reach_sac_network(),
         learning_rate=1e-3,
         gamma=0.9,
         batch_size=64,
@@ -512,10 +503,10 @@ def test_learns_sparse_image_reach_with_a_wider_target():
 
     Sparse reward, trained with ``success_radius=0.2`` and scored on the default task (0.1).
     At the default radius SAC does not learn in this budget: random play earns the reward on
-    1.3 % of transitions (198 in 16k; 2.1 % at 0.15), and even regressing only those one-step
-    rewards on such data, the critic ranks successful above failing actions near the target
-    no better than chance after 8000 batches (AUC 0.53; 0.61 with 48k transitions), so SAC's
-    Q stays flat in the action. Measured at radius 0.1 (success 0.02-0.10, random ~0.08):
+    1.2 % of transitions (2.1 % at 0.15, 2.9 % at 0.2), and regressing only those one-step
+    rewards, the critic ranks rewarded above unrewarded actions from near-target states at
+    AUC 0.57 after 8000 batches (0.74 at radius 0.15, 0.81 at 0.2; `benchmarks/critic_probe.py`),
+    so SAC's Q stays flat in the action. Measured at radius 0.1 (success 0.00-0.10, random 0.08):
     16k-48k env steps, batch 64/128/256, updates per step 0.25-1, initial alpha 0.2/0.05/0.01,
     fixed alpha 0.01-0.05, target entropy 0, polyak 0.99, log_std_init 0, the original's Q
     widths, and SAC+HER future on ImageReachGoal; ``actor_trains_torso=True`` diverges
