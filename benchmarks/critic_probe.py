@@ -6,7 +6,7 @@ critic (torso + twin Q, the learning tests' widths) regresses the one-step rewar
 well it ranks rewarded above unrewarded actions taken from near-target states (pre-step
 distance < 0.4) of held-out random play: the AUC, 0.5 for a critic flat in the action.
 
-    python benchmarks/critic_probe.py                       # about 4 min on 2 cores
+    python benchmarks/critic_probe.py                       # about 70 s on 2 cores
     python benchmarks/critic_probe.py --radii 0.1 --transitions 48000
 """
 
@@ -74,11 +74,11 @@ def train_scores(agent: SACAgent, data: Transition, test: Transition, steps: int
         return params, opt_state
 
     state, rng, scores = agent.init(jax.random.key(0)), np.random.default_rng(0), []
-    params, opt_state = state.params, state.critic_opt_state
+    params, opt_state, scored = state.params, state.critic_opt_state, checkpoints(steps)
     for i in range(1, steps + 1):
         index = rng.integers(0, data.reward.shape[0], agent.config.batch_size)
         params, opt_state = step(params, opt_state, take(data, index))
-        if i in checkpoints(steps):
+        if i in scored:
             scores.append(auc(agent, params, test))
     return scores
 
