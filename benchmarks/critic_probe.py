@@ -28,14 +28,14 @@ from jaxvis.envs.image_reach import ImageReachEnv
 from jaxvis.types import Params, Transition
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "agents"))
-from probe import reach_sac_network  # noqa: E402  (the learning tests' networks)
+from probe import TRAIN_STEP_SIZE, reach_sac_network  # noqa: E402  (the learning tests')
 
-STEP_SIZE, NEAR = 0.3, 0.4  # the learning tests' step size; "near" pre-step distance
+NEAR = 0.4  # "near": the pre-step dot-target distance of the scored transitions
 
 
 def random_play(radius: float, steps: int, seed: int) -> tuple[Transition, np.ndarray]:
     """``steps`` transitions of uniform random actions, and whether each started near."""
-    env = ImageReachEnv(step_size=STEP_SIZE, success_radius=radius)
+    env = ImageReachEnv(step_size=TRAIN_STEP_SIZE, success_radius=radius)
     rng = np.random.default_rng(seed)
     obs, info = env.reset(seed=seed)
     played, near = [], []

@@ -17,6 +17,9 @@ from jaxvis.networks import NetworkConfig
 from jaxvis.types import Transition
 
 REACH = "jaxvis/ImageReach-v0"
+# The learning tests train at this step size (more successes early) and score the policy on
+# the default task (step 0.15).
+TRAIN_STEP_SIZE = 0.3
 
 
 def reach_ipg_config(num_envs: int, steps: int, epochs: int, replay_batch: int, **network):

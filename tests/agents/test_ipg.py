@@ -11,7 +11,14 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 import pytest
-from probe import Collector, leaves_differ, make_reach_env, reach_ipg_config, success_rate
+from probe import (
+    TRAIN_STEP_SIZE,
+    Collector,
+    leaves_differ,
+    make_reach_env,
+    reach_ipg_config,
+    success_rate,
+)
 
 from jaxvis import replay
 from jaxvis.agents.ipg import IPGBatch, IPGConfig, ipg_critic_loss, ipg_policy_loss, make_ipg
@@ -301,7 +308,7 @@ def replay_functions(example: Transition):
 @pytest.mark.learning
 def test_ipg_learns_image_reach():
     """Budget: 100 seasons of 32 envs x 16 steps (51 200 env steps), about 60 s of CPU."""
-    env = make_reach_env(REACH_ENVS, {"step_size": 0.3})
+    env = make_reach_env(REACH_ENVS, {"step_size": TRAIN_STEP_SIZE})
     config = reach_ipg_config(REACH_ENVS, REACH_STEPS, REACH_EPOCHS, REACH_REPLAY)
     agent = make_ipg(config, env.single_observation_space, env.single_action_space)
     key, init_key = jax.random.split(jax.random.key(0))

@@ -14,7 +14,7 @@ import time
 
 import jax
 import pytest
-from probe import reach_ipg_config
+from probe import TRAIN_STEP_SIZE, reach_ipg_config
 
 from jaxvis.agents import make_ipg
 from jaxvis.envs.vector import make_vector_env
@@ -45,8 +45,7 @@ SUCCESS_THRESHOLD = 0.13
 @pytest.mark.learning
 def test_ipg_her_future_learns_image_reach_with_a_goal_image():
     her = dataclasses.replace(parse_her("future"), threshold=THRESHOLD_H)
-    # Trained with step 0.3 (more successes early), scored on the default 0.15.
-    env = make_vector_env(GOAL_REACH, 1, ENVS, workers=1, env_kwargs={"step_size": 0.3})
+    env = make_vector_env(GOAL_REACH, 1, ENVS, workers=1, env_kwargs={"step_size": TRAIN_STEP_SIZE})
     eval_env = make_vector_env(GOAL_REACH, 1, 10, workers=1)
     config = reach_ipg_config(ENVS, STEPS, epochs=4, replay_batch=64, goal_conditioned=True)
     run = RunConfig(algo="ipg", her="future", env=GOAL_REACH, envs_per_seed=ENVS,

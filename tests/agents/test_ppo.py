@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 import pytest
-from probe import Collector, leaves_differ, make_reach_env, success_rate
+from probe import TRAIN_STEP_SIZE, Collector, leaves_differ, make_reach_env, success_rate
 
 from jaxvis.agents.onpolicy import make_season_batch, minibatch_indices, season_advantages
 from jaxvis.agents.ppo import PPOConfig, make_ppo, ppo_actor_loss
@@ -273,7 +273,7 @@ PPO_REACH_THRESHOLD = 0.2
 @pytest.mark.parametrize("joint_step", [False, True], ids=["two-steps", "joint-step"])
 def test_ppo_learns_image_reach(joint_step):
     """Budget: 100 seasons of 32 envs x 16 steps (51 200 env steps), about 60 s of CPU."""
-    env = make_reach_env(REACH_ENVS, {"step_size": 0.3})
+    env = make_reach_env(REACH_ENVS, {"step_size": TRAIN_STEP_SIZE})
     network = NetworkConfig(
         heads=("actor", "baseline"),
         conv_filters=(8, 8, 8),

@@ -10,7 +10,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from probe import REACH, Collector, make_reach_env, reach_sac_network, success_rate
+from probe import (
+    REACH,
+    TRAIN_STEP_SIZE,
+    Collector,
+    make_reach_env,
+    reach_sac_network,
+    success_rate,
+)
 
 from jaxvis.agents.sac import SACConfig, make_sac, updates_due
 from jaxvis.agents.sac.agent import soft_targets
@@ -470,7 +477,7 @@ def run_reach_per_step(config: SACConfig, env, total_steps: int, seed: int = 0):
     return agent, state, done
 
 
-REACH_ENVS, REACH_STEP_SIZE = 8, 0.3  # PPO/IPG's learning tests train at step_size 0.3 too
+REACH_ENVS = 8
 SHAPED_STEPS, SPARSE_STEPS = 6000, 16000
 # Deterministic success on the default ImageReach (step 0.15, sparse); random ~0.08.
 SHAPED_THRESHOLD, SPARSE_THRESHOLD = 0.6, 0.2
@@ -485,7 +492,7 @@ def test_learns_image_reach_with_a_progress_reward():
     With a dense progress reward the critic learns how Q depends on the action, and the actor
     follows it: this covers the whole SAC update on images (targets, actor, alpha, polyak)."""
     progress = functools.partial(ProgressReward, scale=2.0)
-    kwargs = {"step_size": REACH_STEP_SIZE}
+    kwargs = {"step_size": TRAIN_STEP_SIZE}
     env = make_vector_env(REACH, 1, REACH_ENVS, workers=1, env_kwargs=kwargs, wrappers=(progress,))
     config = reach_config(updates_per_step=0.5)
     start = time.perf_counter()
@@ -512,7 +519,7 @@ def test_learns_sparse_image_reach_with_a_wider_target():
     widths, and SAC+HER future on ImageReachGoal; ``actor_trains_torso=True`` diverges
     (Q ~ -400). With this test's settings over 100 episodes, seeds 0/1/2: radius 0.2 gives
     0.38/0.26/0.33, radius 0.15 gives 0.34/0.16/0.06."""
-    kwargs = {"step_size": REACH_STEP_SIZE, "success_radius": SPARSE_TRAIN_RADIUS}
+    kwargs = {"step_size": TRAIN_STEP_SIZE, "success_radius": SPARSE_TRAIN_RADIUS}
     env = make_reach_env(REACH_ENVS, kwargs)
     agent, state, done = run_reach_per_step(reach_config(updates_per_step=0.5), env, SPARSE_STEPS)
     rate = success_rate(agent, state, episodes=SPARSE_EPISODES)
