@@ -2,11 +2,15 @@
 
 Layout. The buffer holds ``E`` parallel streams (stream ``e`` = env ``e``), each with a ring of
 ``C = ceil(capacity / E)`` transition slots and a ring of ``N`` frame slots. A *frame* is the
-newest image of an observation: ``obs[-1]`` of a host ``FrameStack`` observation ``(F, H, W,
-C)`` or the whole observation otherwise (an unstacked ``(H, W, C)`` image or a float vector,
-which therefore needs no special case). Frames carry absolute indices per stream (frame ``f``
-lives in slot ``f % N``), and each transition stores the absolute indices of its observation's
-frames (``[F]`` for stacks) instead of pixels.
+newest image of an observation: ``obs[-1]`` of a host ``FrameStack`` observation ``(F,
+*frame_shape)`` when the buffer is made with ``frame_stack=F > 1``, or the whole observation
+with the default ``frame_stack=1``, whatever its rank or dtype (an ``(H, W, C)`` image, a float
+vector, a ``(2, H, W, C)`` (state, goal) pair or two-camera image, which therefore need no
+special case). Stacking is explicit because the shape cannot tell: the buffer used to read
+every ``uint8`` rank-4 observation as a stack, so it kept only ``obs[-1]`` of such pairs and
+rebuilt the rest from neighbouring frames, silently returning wrong observations. Frames carry
+absolute indices per stream (frame ``f`` lives in slot ``f % N``), and each transition stores
+the absolute indices of its observation's frames (``[F]`` for stacks) instead of pixels.
 
 Adding one step of ``E`` envs (:func:`add`) writes, per stream, the newest frame of
 ``next_obs`` and, only where an episode starts, the newest frame of ``obs`` too: otherwise
@@ -75,7 +79,7 @@ class BufferState:
     """Frame rings, per-transition records and stream cursors (arrays only).
 
     ``E`` streams, ``C`` transition slots and ``N`` frame slots per stream, ``F`` stack size
-    (the trailing ``F`` axes are absent for unstacked observations).
+    (the trailing ``F`` axes are absent with ``frame_stack=1``).
 
     Attributes:
         frames: obs dtype ``[E, N, *frame_shape]``; absolute frame ``f`` is in slot ``f % N``.
@@ -137,11 +141,6 @@ class EpisodeInfo(NamedTuple):
     length: jax.Array
 
 
-def _is_stacked(obs_shape: tuple[int, ...], dtype: jnp.dtype) -> bool:
-    """Whether one observation of this shape and dtype is a host frame stack (F, H, W, C)."""
-    return dtype == jnp.uint8 and len(obs_shape) == 4
-
-
 def _slots(state: BufferState) -> tuple[int, int]:
     """(transition slots ``C``, frame slots ``N``) per stream."""
     return state.episode_id.shape[1], state.frames.shape[1]
@@ -173,6 +172,21 @@ def _check_sizes(capacity: int, num_envs: int, extra_frames: float) -> None:
         raise ValueError(f"capacity must be at least num_envs={num_envs}, got {capacity}")
     if extra_frames < 0:
         raise ValueError(f"extra_frames must be non-negative, got {extra_frames}")
+
+
+def _check_frame_stack(frame_stack: int) -> None:
+    if isinstance(frame_stack, bool) or not isinstance(frame_stack, int) or frame_stack < 1:
+        raise ValueError(f"frame_stack={frame_stack!r} is not allowed; allowed: an int >= 1")
+
+
+def _check_stack_shape(frame_stack: int, obs: jax.Array) -> None:
+    # Catches a frame_stack that disagrees with the env's stacks; a (2, ...) pair passed with
+    # frame_stack=2 still passes, which is why only the caller can say what is a stack.
+    if frame_stack > 1 and (obs.ndim < 2 or obs.shape[0] != frame_stack):
+        raise ValueError(
+            f"frame_stack={frame_stack} needs observations shaped ({frame_stack}, "
+            f"*frame_shape) of rank >= 2, got {obs.dtype}{obs.shape}"
+        )
 
 
 def _check_example(example: Transition) -> None:
@@ -215,31 +229,38 @@ def init(
     capacity: int = DEFAULT_CAPACITY,
     num_envs: int = 1,
     extra_frames: float = DEFAULT_EXTRA_FRAMES,
+    frame_stack: int = 1,
 ) -> BufferState:
     """An empty buffer of ``num_envs`` streams for transitions shaped like ``example``.
 
     Args:
         example: one ``Transition`` without an env axis (only shapes and dtypes are used).
-            ``uint8 [F, H, W, C]`` observations are frame stacks; any other observation
-            (``uint8 [H, W, C]``, a float vector) is one frame.
         capacity: transitions kept over all streams; each stream keeps
             ``ceil(capacity / num_envs)``.
         num_envs: ``E``, the env streams that every :func:`add` carries.
         extra_frames: frame-ring slots per transition slot beyond one, for the extra frame
             every episode stores (module docstring, "Frame-ring sizing").
+        frame_stack: ``F``. With ``F > 1`` observations are host ``FrameStack`` stacks
+            ``[F, *frame_shape]`` and each frame is stored once; with 1 every observation,
+            whatever its rank or dtype (``uint8 [H, W, C]``, ``uint8 [2, H, W, C]`` (state,
+            goal) pairs, a float vector), is one frame stored whole. It is not guessed from
+            the shape: ``uint8 [2, H, W, C]`` pairs read as stacks came back wrong.
 
     Raises:
         ValueError: for a non-positive ``num_envs``, ``capacity < num_envs``, negative
-            ``extra_frames``, or an example that is not one transition.
+            ``extra_frames``, an example that is not one transition, a ``frame_stack`` that
+            is not an int >= 1, or ``F > 1`` with observations not shaped ``[F, ...]``.
     """
     _check_sizes(capacity, num_envs, extra_frames)
+    _check_frame_stack(frame_stack)
     _check_example(example)
     obs = jnp.asarray(example.obs)
-    stacked = _is_stacked(obs.shape, obs.dtype)
+    _check_stack_shape(frame_stack, obs)
+    stacked = frame_stack > 1
     stack_shape, frame_shape = (obs.shape[:1], obs.shape[1:]) if stacked else ((), obs.shape)
     slots = -(-capacity // num_envs)
     # Per-episode extra frames, plus the oldest kept transition's stack history and obs frame.
-    frame_slots = slots + math.ceil(extra_frames * slots) + (obs.shape[0] if stacked else 1)
+    frame_slots = slots + math.ceil(extra_frames * slots) + frame_stack
     counters = jnp.zeros((num_envs, slots), jnp.int32)
     per_env = jnp.zeros((num_envs,), jnp.int32)
     return BufferState(
@@ -461,20 +482,27 @@ def make_buffer(
     sample_batch_size: int = 128,
     min_size: int = 128,
     extra_frames: float = DEFAULT_EXTRA_FRAMES,
+    frame_stack: int = 1,
 ) -> Buffer:
-    """Binds capacity, streams, sample batch size and warm-up size into a :class:`Buffer`.
+    """Binds capacity, streams, sample batch size, warm-up size and stack size (``init``'s
+    ``frame_stack``) into a :class:`Buffer`.
 
     Raises:
         ValueError: naming the first non-positive or inconsistent size.
     """
     _check_sizes(capacity, num_envs, extra_frames)
+    _check_frame_stack(frame_stack)
     if sample_batch_size < 1:
         raise ValueError(f"sample_batch_size must be positive, got {sample_batch_size}")
     if not 1 <= min_size <= capacity:
         raise ValueError(f"min_size must be in [1, capacity={capacity}], got {min_size}")
     return Buffer(
         init=functools.partial(
-            init, capacity=capacity, num_envs=num_envs, extra_frames=extra_frames
+            init,
+            capacity=capacity,
+            num_envs=num_envs,
+            extra_frames=extra_frames,
+            frame_stack=frame_stack,
         ),
         add=add,
         sample=functools.partial(sample, batch_size=sample_batch_size),

@@ -7,6 +7,7 @@ steps or streams cannot equal the recorded one.
 """
 
 import functools
+import re
 
 import chex
 import gymnasium as gym
@@ -92,11 +93,11 @@ def _example(row: Transition) -> Transition:
     return jax.tree.map(lambda x: x[0], row)
 
 
-def _fill(rows: list[Transition], capacity: int, extra_frames: float = 1.0):
+def _fill(rows: list[Transition], capacity: int, extra_frames: float = 1.0, frame_stack: int = 1):
     """A buffer with ``rows`` added; ``extra_frames=1`` keeps every kept transition's frames
     (at most two frames per step), so only the transition ring evicts."""
     num_envs = rows[0].reward.shape[0]
-    state = init(_example(rows[0]), capacity, num_envs, extra_frames)
+    state = init(_example(rows[0]), capacity, num_envs, extra_frames, frame_stack=frame_stack)
     for row in rows:
         state = _add(state, row)
     return state
@@ -122,7 +123,7 @@ def _all_slots(num_envs: int, num_slots: int) -> tuple[jax.Array, jax.Array]:
 @pytest.mark.parametrize("stack", [3, None])
 def test_every_slot_round_trips_with_stacks_starts_ends_and_truncations(stack):
     rows = _rows(num_envs=2, num_steps=12, stack=stack)
-    state = _fill(rows, capacity=24)
+    state = _fill(rows, capacity=24, frame_stack=stack or 1)
     assert int(size(state)) == 24
     batch = _gather(state, *_all_slots(2, 12))
     _assert_matches_recorded(batch, _by_id(rows))
@@ -139,9 +140,67 @@ def test_float_vector_observations_round_trip():
     _assert_matches_recorded(_gather(state, *_all_slots(2, 10)), _by_id(rows))
 
 
+def _pair_rows(num_steps: int) -> list[Transition]:
+    """One stream of ``uint8 [2, 2, 2, 3]`` (state, goal)-like pairs: half 0 is the step
+    ``t``, half 1 is 200; a terminated episode of 3 steps, then a running one."""
+    halves = lambda t: [np.full((2, 2, 3), v, np.uint8) for v in (t, 200)]  # noqa: E731
+    pair = lambda t: np.stack(halves(t))  # noqa: E731
+    return [
+        Transition(
+            obs=pair(t)[None],
+            action=np.array([[t, 0.0]], np.float32),
+            reward=np.zeros(1, np.float32),
+            next_obs=pair(t + 1)[None],
+            terminated=np.array([t == 2]),
+            truncated=np.array([False]),
+        )
+        for t in range(num_steps)
+    ]
+
+
+def test_uint8_pairs_round_trip_whole_without_frame_stack():
+    # A uint8 rank-4 observation is not a stack unless frame_stack says so: read as one, a
+    # (t, 200) pair came back as (200, 200) (only obs[-1] stored, the "stack" rebuilt).
+    rows = _pair_rows(num_steps=6)
+    state = _fill(rows, capacity=8)
+    chex.assert_shape(state.frames, (1, None, 2, 2, 2, 3))
+    recorded = _by_id(rows)
+    _assert_matches_recorded(_gather(state, *_all_slots(1, 6)), recorded)
+    batch = _sample(state, jax.random.key(5), 32)
+    chex.assert_shape(batch.obs, (32, 2, 2, 2, 3))
+    _assert_matches_recorded(batch, recorded)
+
+
+@pytest.mark.parametrize(
+    ("frame_stack", "shape", "dtype"),
+    [(7, (2, 8, 8, 3), np.uint8), (3, (4, 4, 3), np.uint8), (3, (3,), np.float32)],
+)
+def test_init_rejects_observations_not_shaped_as_the_frame_stack(frame_stack, shape, dtype):
+    obs = np.zeros(shape, dtype)
+    example = Transition(obs, np.zeros(2, np.float32), np.float32(0), obs, False, False)
+    text = f"frame_stack={frame_stack} needs observations shaped ({frame_stack}, "
+    got = f"got {np.dtype(dtype)}{shape}"
+    with pytest.raises(ValueError, match=re.escape(text) + ".*" + re.escape(got)):
+        init(example, capacity=8, frame_stack=frame_stack)
+    buffer = make_buffer(capacity=8, sample_batch_size=2, min_size=2, frame_stack=frame_stack)
+    with pytest.raises(ValueError, match=re.escape(got)):
+        buffer.init(example)
+
+
+@pytest.mark.parametrize("frame_stack", [0, -1, True, 2.0, "3"])
+def test_frame_stack_must_be_an_int_of_at_least_one(frame_stack):
+    example = _example(_pair_rows(num_steps=1)[0])
+    message = re.escape(f"frame_stack={frame_stack!r} is not allowed; allowed: an int >= 1")
+    with pytest.raises(ValueError, match=message):
+        init(example, capacity=8, frame_stack=frame_stack)
+    with pytest.raises(ValueError, match=message):
+        make_buffer(capacity=8, sample_batch_size=2, min_size=2, frame_stack=frame_stack)
+
+
 def test_frames_are_stored_once():
     rows = _rows(num_envs=2, num_steps=12, stack=3)
-    state = _fill(rows, capacity=24)
+    state = _fill(rows, capacity=24, frame_stack=3)
+    chex.assert_shape(state.frames, (2, None, 2, 2, 3))  # one frame per slot, not a stack
     # Stream e stores one frame per step plus each episode's first: 12 + episodes started.
     episodes = [int(r) + 1 for r in np.asarray(state.current_episode - (state.current_step == 0))]
     np.testing.assert_array_equal(state.frame_count, [12 + n for n in episodes])
@@ -149,7 +208,7 @@ def test_frames_are_stored_once():
 
 def test_sample_returns_added_transitions():
     rows = _rows(num_envs=2, num_steps=12, stack=3)
-    state = _fill(rows, capacity=24)
+    state = _fill(rows, capacity=24, frame_stack=3)
     batch = _sample(state, jax.random.key(0), 64)
     chex.assert_shape(batch.obs, (64, 3, 2, 2, 3))
     _assert_matches_recorded(batch, _by_id(rows))
@@ -159,7 +218,7 @@ def test_sample_returns_added_transitions():
 
 def test_wrap_around_overwrites_oldest():
     rows = _rows(num_envs=2, num_steps=10, stack=3)
-    state = _fill(rows, capacity=12)  # 6 slots per stream
+    state = _fill(rows, capacity=12, frame_stack=3)  # 6 slots per stream
     # Steps 0..9 into 6 slots: step t sits in slot t % 6, so steps 0..3 are gone.
     stream, slot = _all_slots(2, 6)
     ids = np.asarray(_gather(state, stream, slot).action[:, 0]).astype(int)
@@ -173,7 +232,7 @@ def test_wrap_around_overwrites_oldest():
 def test_samples_never_mix_episodes_when_frames_are_evicted():
     rows = _rows(num_envs=2, num_steps=60, stack=3)
     recorded = _by_id(rows)
-    state = init(_example(rows[0]), capacity=16, num_envs=2, extra_frames=0.0)
+    state = init(_example(rows[0]), capacity=16, num_envs=2, extra_frames=0.0, frame_stack=3)
     chex.assert_shape(state.frames, (2, 8 + 3, 2, 2, 3))  # C + F slots: short episodes evict
 
     @jax.jit
@@ -199,7 +258,7 @@ def test_samples_never_mix_episodes_when_frames_are_evicted():
 def test_break_without_end_flag_starts_a_new_episode():
     rows = _rows(num_envs=1, num_steps=3, stack=3)  # stream 0: episodes of 1 and 3 steps
     fresh = _rows(num_envs=1, num_steps=6, stack=3)[5]  # mid-episode row from another run
-    state = _fill(rows[:2], capacity=8)
+    state = _fill(rows[:2], capacity=8, frame_stack=3)
     resumed_obs = np.repeat(fresh.obs[:, -1:], 3, axis=1)  # a reset stack of another frame
     resumed = fresh._replace(obs=resumed_obs)
     state = _add(state, resumed)
@@ -212,7 +271,7 @@ def test_break_without_end_flag_starts_a_new_episode():
 
 def test_episode_info_locates_the_episode_and_its_later_transitions():
     rows = _rows(num_envs=2, num_steps=12, stack=3)
-    state = _fill(rows, capacity=24)
+    state = _fill(rows, capacity=24, frame_stack=3)
     stream, slot = _all_slots(2, 12)
     info = _episode_info(state, stream, slot)
     obs = np.asarray(_gather(state, stream, slot).obs[:, -1, 0, 0])  # (episode, step, stream)
@@ -270,7 +329,7 @@ def test_sampleable_only_while_the_episode_start_frames_are_stored():
 
 def test_desired_goal_is_the_episode_initial_observation():
     rows = _rows(num_envs=2, num_steps=12, stack=3)
-    state = _fill(rows, capacity=24)
+    state = _fill(rows, capacity=24, frame_stack=3)
     stream, slot = _all_slots(2, 12)
     goal = np.asarray(_desired_goal(state, stream, slot))
     chex.assert_shape(goal, (24, 3, 2, 2, 3))
@@ -293,7 +352,7 @@ def test_desired_goal_is_the_episode_initial_observation():
 
 def test_can_sample_threshold():
     rows = _rows(num_envs=2, num_steps=3, stack=3)
-    state = init(_example(rows[0]), capacity=10, num_envs=2)
+    state = init(_example(rows[0]), capacity=10, num_envs=2, frame_stack=3)
     assert not bool(can_sample(state, 3))
     state = _add(state, rows[0])
     assert not bool(can_sample(state, 3))
@@ -303,7 +362,7 @@ def test_can_sample_threshold():
 
 def test_jitted_buffer_traces_once():
     rows = _rows(num_envs=2, num_steps=4, stack=3)
-    buffer = make_buffer(capacity=6, num_envs=2, sample_batch_size=4, min_size=2)
+    buffer = make_buffer(capacity=6, num_envs=2, sample_batch_size=4, min_size=2, frame_stack=3)
 
     @jax.jit
     @chex.assert_max_traces(n=1)
@@ -328,7 +387,7 @@ def test_memory_for_20000_kuka_transitions_with_stack_7():
         terminated=jax.ShapeDtypeStruct((), jnp.bool_),
         truncated=jax.ShapeDtypeStruct((), jnp.bool_),
     )
-    shapes = jax.eval_shape(functools.partial(init, capacity=20000), example)
+    shapes = jax.eval_shape(functools.partial(init, capacity=20000, frame_stack=7), example)
     nbytes = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(shapes))
     print(f"replay state for 20000 Kuka transitions, stack 7: {nbytes / 1e6:.1f} MB")
     assert nbytes <= 200e6
@@ -361,7 +420,7 @@ def test_init_rejects_batched_example_and_add_rejects_wrong_env_count():
     row = _rows(num_envs=2, num_steps=1, stack=3)[0]
     with pytest.raises(ValueError, match="reward"):
         init(row)
-    state = init(_example(row), capacity=8, num_envs=3)
+    state = init(_example(row), capacity=8, num_envs=3, frame_stack=3)
     with pytest.raises(AssertionError):
         add(state, row)
 
@@ -379,7 +438,7 @@ def test_add_writes_the_frame_ring_in_place(stack):
     frame = (7, 9, 3)
     obs = np.zeros((stack, *frame) if stack > 1 else frame, np.uint8)
     example = Transition(obs, np.zeros(2, np.float32), np.float32(0), obs, False, False)
-    state = jax.tree.map(jnp.copy, init(example, capacity=50, num_envs=2))
+    state = jax.tree.map(jnp.copy, init(example, capacity=50, num_envs=2, frame_stack=stack))
     batch = jax.tree.map(lambda x: jnp.stack([jnp.asarray(x)] * 2), example)
     hlo = jax.jit(add, donate_argnums=0).lower(state, batch).compile().as_text()
     ring = "u8[" + ",".join(map(str, state.frames.shape)) + "]"
