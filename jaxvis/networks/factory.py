@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxvis.networks.cnn import FeatureNetwork
-from jaxvis.networks.heads import EnsembleQHead, GaussianActorHead, ValueHead
+from jaxvis.networks.heads import LOG_STD_BOUNDS, EnsembleQHead, GaussianActorHead, ValueHead
 from jaxvis.networks.mlp import VectorTorso
 from jaxvis.types import Params
 
@@ -332,6 +332,8 @@ def make_networks(config: NetworkConfig, action_dim: int) -> Networks:
         squash_mean=config.policy == "clipped_gaussian",
         action_bound=config.action_bound,
         log_std_init=config.log_std_init,
+        # SAC's tanh-squashed policy gets the usual bounds; PPO/IPG keep the original's head.
+        log_std_bounds=LOG_STD_BOUNDS if config.policy == "tanh_gaussian" else None,
     )
     critic = EnsembleQHead(
         config.num_q, config.q_state_hidden, config.q_action_hidden, config.q_hidden

@@ -12,6 +12,9 @@ import jax.numpy as jnp
 
 from jaxvis.networks.mlp import MLP, glorot_uniform, zeros
 
+# SAC's usual log-std range (the SAC authors' code, SB3, CleanRL): exp(2) = 7.4 is already far
+# wider than tanh can use, and -20 keeps log pi finite as sigma collapses.
+LOG_STD_BOUNDS = (-20.0, 2.0)
 # The original's last actor layer: Dense(act_dim, tanh, kernel U(-0.03, 0.03)), zero bias.
 MEAN_KERNEL_LIMIT = 0.03
 
@@ -34,6 +37,8 @@ class GaussianActorHead(nn.Module):
         squash_mean: see above.
         action_bound: ``bound`` (symmetric action limit) for the squashed mean.
         log_std_init: initial log-std (0, so sigma = 1).
+        log_std_bounds: ``(low, high)`` the log-std is clipped to, or None (unclipped, as the
+            original's PPO/IPG head).
     """
 
     action_dim: int
@@ -41,6 +46,7 @@ class GaussianActorHead(nn.Module):
     squash_mean: bool = True
     action_bound: float = 1.0
     log_std_init: float = 0.0
+    log_std_bounds: tuple[float, float] | None = None
 
     @nn.compact
     def __call__(self, features: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -54,6 +60,8 @@ class GaussianActorHead(nn.Module):
         log_std = self.param(
             "log_std", nn.initializers.constant(self.log_std_init), (self.action_dim,)
         )
+        if self.log_std_bounds is not None:
+            log_std = jnp.clip(log_std, *self.log_std_bounds)
         return mean, jnp.broadcast_to(log_std, mean.shape)
 
 

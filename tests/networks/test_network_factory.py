@@ -121,6 +121,17 @@ def test_tanh_policy_has_linear_mean():
     np.testing.assert_allclose(mean, h @ actor["mean"]["kernel"], rtol=1e-4, atol=1e-6)
 
 
+@pytest.mark.parametrize(("policy", "bounds"),
+                         [("tanh_gaussian", (-20.0, 2.0)), ("clipped_gaussian", (-30.0, 5.0))])  # fmt: skip
+def test_sac_log_std_is_clamped_to_the_usual_range(policy, bounds):
+    """SAC's tanh-Gaussian log-std lives in [-20, 2]; PPO/IPG's head stays unclamped."""
+    nets, params, obs, _ = _build(policy=policy)
+    for raw, want in zip((-30.0, 5.0), bounds, strict=True):
+        actor = {**params["actor"], "log_std": jnp.full((ACTION_DIM,), raw)}
+        _, log_std = nets.actor({**params, "actor": actor}, obs)
+        np.testing.assert_array_equal(log_std, want)
+
+
 def test_goal_goes_through_the_same_torso():
     goal, other_goal = _obs(seed=5), _obs(seed=6)
     nets, params, obs, action = _build(attention="bahdanau", arch=1, goal_conditioned=True)
