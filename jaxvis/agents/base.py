@@ -17,6 +17,7 @@ from typing import Any, Protocol, TypeVar
 
 import gymnasium
 import jax
+import jax.numpy as jnp
 import numpy as np
 import optax
 
@@ -61,18 +62,53 @@ class EpochAgent(Agent[StateT, BatchT], Protocol):
         ...
 
     def finish(self, state: StateT, metrics: Metrics) -> tuple[StateT, Metrics]:
-        """The update's final state and metrics from the per-epoch metrics ``[N]``."""
+        """The update's final state and metrics from the per-epoch metrics ``[N]`` (with
+        early stopping, ``metrics[EPOCH_RAN]`` marks the epochs that ran)."""
         ...
+
+    @property
+    def stops_early(self) -> bool:
+        """Whether :meth:`stop_epochs` can end an update early (static; when False the loops
+        carry no flag)."""
+        ...
+
+    def stop_epochs(self, metrics: Metrics) -> jax.Array:
+        """bool ``[]``: skip the remaining epochs after an epoch with these metrics."""
+        ...
+
+
+# The per-epoch flag the loops add when an agent stops early (1.0: the epoch ran).
+EPOCH_RAN = "update/epoch_ran"
 
 
 def _scan_body(agent: EpochAgent, context: Any, state: Any, x: Any) -> tuple[Any, Metrics]:
     return agent.epoch(state, context, x)
 
 
+def _stopping_body(agent: EpochAgent, context: Any, carry: tuple, x: Any):
+    """One epoch, or none once an earlier epoch asked to stop (``lax.cond``: a stopped
+    update skips the compute; under vmap both branches run and the state is selected)."""
+    state, stopped = carry
+    run = partial(_scan_body, agent, context, x=x)
+    shapes = jax.eval_shape(run, state)[1]
+
+    def skip(state: Any) -> tuple[Any, Metrics]:
+        return state, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+
+    state, metrics = jax.lax.cond(stopped, skip, run, state)
+    ran = (~stopped).astype(jnp.float32)
+    return (state, stopped | agent.stop_epochs(metrics)), {**metrics, EPOCH_RAN: ran}
+
+
 def scan_epochs(agent: EpochAgent, state: Any, batch: Any, key: PRNGKey) -> tuple[Any, Metrics]:
-    """``update`` as one pure function: ``prepare``, a ``lax.scan`` of ``epoch``, ``finish``."""
+    """``update`` as one pure function: ``prepare``, a ``lax.scan`` of ``epoch``, ``finish``;
+    with early stopping (``agent.stop_epochs``) the epochs after a stop are skipped."""
     context, xs = agent.prepare(state, batch, key)
-    state, metrics = jax.lax.scan(partial(_scan_body, agent, context), state, xs)
+    if not agent.stops_early:
+        state, metrics = jax.lax.scan(partial(_scan_body, agent, context), state, xs)
+        return agent.finish(state, metrics)
+    carry = (state, jnp.zeros((), bool))
+    (state, _), metrics = jax.lax.scan(partial(_stopping_body, agent, context), carry, xs)
     return agent.finish(state, metrics)
 
 

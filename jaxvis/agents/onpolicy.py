@@ -10,11 +10,22 @@ random permutation split into ``num_minibatches`` equal minibatches (the origina
 the order of 8 contiguous blocks once per season and reused it in all epochs; a fresh
 permutation per epoch decorrelates the minibatches).
 
-Likelihood ratios are evaluated on the stored env action ``Transition.action``, i.e. the
-*clipped* Gaussian sample, under the unclipped Gaussian density, as the original did (it
-stored the clipped action and evaluated the Normal log-prob of it). This keeps ``update`` a
-function of the plain ``Transition``; the bias only concerns dimensions at the action bound,
-where old and new densities are evaluated at the same clipped point.
+Likelihood ratios are evaluated on the stored action ``Transition.action`` under the
+unclipped Gaussian density. By default (``likelihood='raw_sample'``, as Stable-Baselines3 and
+CleanRL) the collector stores the raw sample ``u ~ N(mu, sigma)`` and the env gets
+``clip(u, -bound, bound)``: the density is then the one ``u`` was drawn from. The original
+stored the *clipped* action and evaluated the Gaussian density there
+(``likelihood='clipped_action'``). About a third of the dimensions are clipped at
+initialisation (mu 0, sigma 1, bound 1), and for such a dimension ``d log pi / d log sigma =
+z^2 - 1`` is taken at the bound instead of at the sample: at mu 0.5, sigma 1 and ``u = 1.7``
+it is -0.75 instead of +0.44, so a positive advantage on a boundary action *shrinks* sigma.
+The action's effect on the env is ``clip(u)`` either way, so IPG's critic and control variate
+take the clipped action.
+
+``target_kl`` (off by default; the original ran every epoch) stops a season's update after
+the first epoch whose mean ``approx_kl`` (measured on each minibatch before its step) exceeds
+it, as Stable-Baselines3's ``target_kl`` does per minibatch; ``update/epochs`` reports the
+epochs run.
 
 Each minibatch takes, by default, the original's two Adam steps: the actor loss, then the
 baseline loss on the params the actor step left, each with its own Adam state and each a full
@@ -36,6 +47,7 @@ import jax.numpy as jnp
 import optax
 
 from jaxvis.agents.base import (
+    EPOCH_RAN,
     check_field,
     check_spaces,
     gradient_step,
@@ -53,6 +65,8 @@ from jaxvis.networks import (
 from jaxvis.networks.goal import make_agent_networks
 from jaxvis.types import Metrics, Params, PRNGKey, Transition
 
+LIKELIHOODS = ("raw_sample", "clipped_action")
+
 StepFn = Callable[[Any, Any], tuple[Any, Metrics]]
 # actor_loss(params, f_s) -> (loss, metrics), f_s the torso features [B, F] of the minibatch.
 ActorLoss = Callable[[Params, jax.Array], tuple[jax.Array, Metrics]]
@@ -63,7 +77,8 @@ class SeasonBatch(NamedTuple):
 
     Attributes:
         obs: uint8 ``[N, (F,) H, W, C]``.
-        action: float32 ``[N, A]`` stored (clipped) env actions.
+        action: float32 ``[N, A]`` stored actions (the raw samples by default, the clipped
+            env actions with ``likelihood='clipped_action'``; module docstring).
         log_pi_old: float32 ``[N]`` joint, or ``[N, A]`` per-dimension, behaviour log-probs.
         signal: float32 ``[N]`` learning signal (normalised advantage; IPG may subtract its
             control variate first).
@@ -106,6 +121,11 @@ def check_onpolicy_fields(config: Any) -> None:
     coef = config.baseline_coef
     ok = isinstance(coef, int | float) and not isinstance(coef, bool) and coef > 0
     check_field(owner, "baseline_coef", coef, ok, "a float > 0")
+    check_field(owner, "likelihood", config.likelihood, config.likelihood in LIKELIHOODS,
+                f"one of {LIKELIHOODS}")  # fmt: skip
+    kl = config.target_kl
+    ok = kl is None or (isinstance(kl, int | float) and not isinstance(kl, bool) and kl > 0)
+    check_field(owner, "target_kl", kl, ok, "None (every epoch runs) or a float > 0")
 
 
 def check_onpolicy_network(owner: str, network: NetworkConfig, heads: tuple[str, ...]) -> None:
@@ -196,17 +216,27 @@ def deterministic_action(networks: Networks, params: Params, obs: jax.Array) -> 
 
 
 def clipped_gaussian_act(
-    networks: Networks, params: Params, obs: jax.Array, key: PRNGKey, deterministic: bool
+    networks: Networks,
+    params: Params,
+    obs: jax.Array,
+    key: PRNGKey,
+    deterministic: bool,
+    likelihood: str = "raw_sample",
 ) -> tuple[jax.Array, dict[str, jax.Array]]:
     """Env actions ``[B, A]``: ``clip(u, -bound, bound)``, ``u ~ N(mu, sigma)``, or the
-    clipped mean when ``deterministic``. ``extras['raw_action']`` is ``u`` (the mean when
-    deterministic)."""
+    clipped mean when ``deterministic``.
+
+    ``extras['raw_action']`` is ``u`` (the mean when deterministic), and
+    ``extras['stored_action']`` what the collector stores for the update's likelihood: ``u``
+    with ``likelihood='raw_sample'``, the env action with ``'clipped_action'``.
+    """
     if deterministic:
         action = deterministic_action(networks, params, obs)
-        return action, {"raw_action": action}
+        return action, {"raw_action": action, "stored_action": action}
     mean, log_std = networks.actor(params, obs)
     action, raw = sample_clipped_gaussian(key, mean, log_std, networks.config.action_bound)
-    return action, {"raw_action": raw}
+    stored = raw if likelihood == "raw_sample" else action
+    return action, {"raw_action": raw, "stored_action": stored}
 
 
 def policy_log_prob(
@@ -326,15 +356,20 @@ def season_advantages(
 
     ``V(s'_t)`` is evaluated on the stored true ``next_obs``, so truncated steps bootstrap
     from their final observation (``jaxvis.losses.returns``); ``time_limit_as_terminal``
-    reproduces the original, which treated time limits as terminal.
+    reproduces the original, which treated time limits as terminal. The season's last row
+    ``t = T - 1`` is the harness's cut (``jaxvis.training.collect``), which the original did
+    not have (its episodes ran on across seasons), so it bootstraps under either setting; an
+    env time limit that falls on that very step bootstraps with it.
     """
     v_tm1 = networks.value(params, rollout.obs)
     v_t = networks.value(params, rollout.next_obs)
-    gae_fn = partial(
-        gae, gamma=gamma, lambda_=gae_lambda, time_limit_as_terminal=time_limit_as_terminal
-    )
+    terminated = rollout.terminated
+    if time_limit_as_terminal:
+        env_limit = jnp.asarray(rollout.truncated).at[-1].set(False)
+        terminated = jnp.asarray(terminated) | env_limit
+    gae_fn = partial(gae, gamma=gamma, lambda_=gae_lambda)
     adv = jax.vmap(gae_fn, in_axes=1, out_axes=1)(
-        rollout.reward, rollout.terminated, rollout.truncated, v_tm1, v_t
+        rollout.reward, terminated, rollout.truncated, v_tm1, v_t
     )
     return jax.lax.stop_gradient(adv), jax.lax.stop_gradient(adv + v_tm1)
 
@@ -408,7 +443,19 @@ def scan_minibatches(
     return carry, jax.tree.map(jnp.mean, metrics)
 
 
+def kl_exceeded(target_kl: float, metrics: Metrics) -> jax.Array:
+    """bool ``[]``: the epoch's mean ``actor/approx_kl`` exceeds ``target_kl``."""
+    return jnp.mean(metrics["actor/approx_kl"]) > target_kl
+
+
 def finish_season(state: Any, metrics: Metrics) -> tuple[Any, Metrics]:
     """End of a season's update: count it (``state.step + 1``) and average the per-epoch
-    metrics ``[num_epochs]``."""
-    return state.replace(step=state.step + 1), jax.tree.map(jnp.mean, metrics)
+    metrics ``[num_epochs]`` over the epochs that ran (all of them unless ``target_kl``
+    stopped the update early; ``update/epochs`` counts them)."""
+    metrics = dict(metrics)
+    ran = metrics.pop(EPOCH_RAN, None)
+    if ran is None:
+        ran = jnp.ones(jax.tree.leaves(metrics)[0].shape, jnp.float32)
+    count = jnp.sum(ran)
+    means = jax.tree.map(lambda m: jnp.sum(jnp.where(ran > 0, m, 0.0)) / count, metrics)
+    return state.replace(step=state.step + 1), {**means, "update/epochs": count}

@@ -10,8 +10,10 @@ import chex
 import jax
 import jax.numpy as jnp
 
+NORMALIZE_EPS = 1e-8  # added to the std in normalize_advantages
 
-def normalize_advantages(adv: chex.Array, eps: float = 1e-8) -> jax.Array:
+
+def normalize_advantages(adv: chex.Array, eps: float = NORMALIZE_EPS) -> jax.Array:
     """``(A - mean(A)) / (std(A) + eps)`` over all elements (any shape, e.g. ``[T]``/``[T, B]``).
 
     The original used ``eps = 1e-10`` over the whole 1024-step season.

@@ -13,6 +13,10 @@ its seed's collection key ``k_s`` alone. So with a policy that stays fixed durin
 which other envs were stepped with it, and :meth:`Collector.collect_ready_first` (each env
 stepped as soon as its last step is done, no lockstep waiting for the slowest) returns the
 very rows of :meth:`Collector.collect`.
+
+The rows store the action the agent learns from (``extras['stored_action']`` of ``act`` where
+the agent gives one: PPO/IPG's raw Gaussian sample by default), and the env gets it clipped to
+its action space (a no-op for actions already inside it).
 """
 
 from __future__ import annotations
@@ -41,7 +45,8 @@ def act_per_env(agent: Any, state: Any, obs: jax.Array, key: jax.Array, steps: j
 
     def one_env(o: jax.Array, e: jax.Array, t: jax.Array) -> jax.Array:
         env_key = jax.random.fold_in(jax.random.fold_in(key, e), t)
-        return agent.act(state, o[None], env_key)[0][0]
+        action, extras = agent.act(state, o[None], env_key)
+        return extras.get("stored_action", action)[0]
 
     return jax.vmap(one_env)(obs, jnp.arange(obs.shape[0]), steps)
 
@@ -89,6 +94,12 @@ class Collector:
     def __init__(self, env: Any, act: ActFn, num_seeds: int, goals: bool = False) -> None:
         self.env, self.act, self.num_seeds, self.goals = env, act, num_seeds, goals
         self.envs_per_seed = env.num_envs // num_seeds
+        space = env.single_action_space
+        self.action_low, self.action_high = space.low, space.high
+
+    def env_action(self, actions: np.ndarray) -> np.ndarray:
+        """The stored actions clipped to the env's action space (module docstring)."""
+        return np.clip(actions, self.action_low, self.action_high)
 
     @property
     def can_run_ready_first(self) -> bool:
@@ -146,7 +157,7 @@ class Collector:
                 env_steps = unflatten_seeds(streams.count, self.num_seeds)
                 actions = flatten_seeds(np.asarray(self.act(states, policy_obs, keys, env_steps)))
                 streams.action[ready] = actions[ready]
-                self.env.send(actions[ready], ready)
+                self.env.send(self.env_action(actions[ready]), ready)
             if on_recv is not None:
                 on_recv(int(streams.count.sum()))
         rows, ended = streams.rows(self.num_seeds)
@@ -157,7 +168,9 @@ class Collector:
     ) -> tuple[Transition, np.ndarray, np.ndarray]:
         """One env step: the ``Transition [S, E]`` row, the next obs ``[S, E, ...]`` and which
         episodes the env itself ended (bool ``[S, E]``; the harness's last-step cut is not)."""
-        new_obs, reward, terminated, truncated, info = self.env.step(flatten_seeds(actions))
+        new_obs, reward, terminated, truncated, info = self.env.step(
+            flatten_seeds(self.env_action(actions))
+        )
         next_obs = unflatten_seeds(next_observations(new_obs, info), self.num_seeds)
         new_obs = unflatten_seeds(new_obs, self.num_seeds)
         ended = unflatten_seeds(terminated | truncated, self.num_seeds)

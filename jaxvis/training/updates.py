@@ -10,7 +10,10 @@ inputs' leading axis, then ``finish``. Two loops give the same numbers (tested):
   about 20x slower than unrolled (``benchmarks/scan_vs_loop.py``: 21 s vs 0.9 s for one PPO
   epoch of 8 x 128 on the Kuka net), and unrolling every epoch would make compile time grow
   with ``num_epochs``; so ``"auto"`` picks host on the CPU and scan elsewhere.
-Either loop composes with either seed path of :func:`jaxvis.training.seeds.over_seeds`.
+Either loop composes with either seed path of :func:`jaxvis.training.seeds.over_seeds`, and
+both honour an agent's early stop (``stop_epochs``, e.g. PPO/IPG's ``target_kl``): the host loop
+stops calling epochs once every seed has stopped, and on the vmapped path keeps a stopped
+seed's state while the others go on.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from jaxvis.agents.base import EpochAgent, scan_epochs
+from jaxvis.agents.base import EPOCH_RAN, EpochAgent, scan_epochs
 from jaxvis.training.seeds import loop_seeds, over_seeds, resolve_seed_path
 from jaxvis.types import Metrics
 
@@ -51,25 +54,44 @@ def _stack_epochs(metrics: list[Metrics], axis: int) -> Metrics:
     return jax.tree.map(lambda *m: jnp.stack(m, axis=axis), *metrics)
 
 
+@jax.jit
+def _keep_stopped(stopped: jax.Array, old: Any, new: Any) -> Any:
+    """Per seed (leading axis): the old state where ``stopped`` [S], else the new one."""
+    return jax.tree.map(
+        lambda o, n: jnp.where(stopped.reshape(-1, *[1] * (n.ndim - 1)), o, n), old, new
+    )
+
+
 @dataclasses.dataclass(frozen=True)
 class HostEpochs:
     """The host loop over jitted ``prepare``, unrolled ``epoch`` and ``finish`` calls; the
     epoch axis of the prepared inputs is ``axis`` (1 when the stages are vmapped over seeds,
-    0 for one seed)."""
+    0 for one seed). ``stop`` is the jitted ``agent.stop_epochs`` (None: never stops)."""
 
     prepare: Callable[..., tuple[Any, Any]]
     epoch: Callable[..., tuple[Any, Metrics]]
     finish: Callable[..., tuple[Any, Metrics]]
     axis: int
+    stop: Callable[[Metrics], jax.Array] | None = None
 
     def __call__(self, state: Any, batch: Any, key: jax.Array) -> tuple[Any, Metrics]:
         """Same contract as the scanned update."""
         context, xs = self.prepare(state, batch, key)
         num_epochs = jax.tree.leaves(xs)[0].shape[self.axis]
-        metrics = []
+        metrics, stopped = [], None
         for x in _epoch_slices(xs, num_epochs, self.axis):
-            state, epoch_metrics = self.epoch(state, context, x)
-            metrics.append(epoch_metrics)
+            new_state, epoch_metrics = self.epoch(state, context, x)
+            if self.stop is None:
+                state = new_state
+                metrics.append(epoch_metrics)
+                continue
+            if stopped is None:
+                stopped = jnp.zeros(jax.tree.leaves(epoch_metrics)[0].shape, bool)
+            state = _keep_stopped(stopped, state, new_state) if self.axis else new_state
+            metrics.append({**epoch_metrics, EPOCH_RAN: (~stopped).astype(jnp.float32)})
+            stopped = stopped | self.stop(epoch_metrics)
+            if bool(jnp.all(stopped)):
+                break
         return self.finish(state, _stack_epochs(metrics, self.axis))
 
 
@@ -89,6 +111,10 @@ def make_update(
     if resolve_update_loop(loop) == "scan":
         return over_seeds(partial(scan_epochs, agent), seed_path)
     stages = (agent.prepare, partial(agent.epoch, unroll=True), agent.finish)
+    stop = agent.stop_epochs if agent.stops_early else None
     if resolve_seed_path(seed_path) == "vmap":
-        return HostEpochs(*(jax.jit(jax.vmap(stage)) for stage in stages), axis=1)
-    return loop_seeds(HostEpochs(*(jax.jit(stage) for stage in stages), axis=0))
+        prepare, epoch, finish = (jax.jit(jax.vmap(stage)) for stage in stages)
+        stop = stop and jax.jit(jax.vmap(stop))
+        return HostEpochs(prepare, epoch, finish, axis=1, stop=stop)
+    prepare, epoch, finish = (jax.jit(stage) for stage in stages)
+    return loop_seeds(HostEpochs(prepare, epoch, finish, axis=0, stop=stop and jax.jit(stop)))

@@ -6,6 +6,7 @@ rollouts and to score a deterministic policy; and the tree comparison the agents
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import jax
@@ -45,6 +46,8 @@ def reach_ipg_config(num_envs: int, steps: int, epochs: int, replay_batch: int, 
         learning_rate=1e-3,
         gamma=0.9,
         gae_lambda=0.9,
+        # The default's one-season target lag (IPGConfig.target_keep) at `epochs` critic steps.
+        target_keep=round(math.exp(-1.0 / epochs), 2),
     )
 
 
@@ -88,9 +91,10 @@ class Collector:
         rows = []
         for _ in range(steps):
             key, act_key = jax.random.split(key)
-            action, _ = self.act(state, self.obs, act_key)
-            action = np.asarray(action)
-            obs, reward, terminated, truncated, info = self.env.step(action)
+            env_action, extras = self.act(state, self.obs, act_key)
+            # What the harness stores (jaxvis.training.collect): PPO/IPG's raw sample.
+            action = np.asarray(extras.get("stored_action", env_action))
+            obs, reward, terminated, truncated, info = self.env.step(np.asarray(env_action))
             next_obs = next_observations(obs, info)
             reward = reward.astype(np.float32)
             rows.append(Transition(self.obs, action, reward, next_obs, terminated, truncated))

@@ -23,7 +23,8 @@ from probe import (
 from jaxvis import replay
 from jaxvis.agents.ipg import IPGBatch, IPGConfig, ipg_critic_loss, ipg_policy_loss, make_ipg
 from jaxvis.agents.ipg.agent import control_variate, target_subset
-from jaxvis.agents.onpolicy import clipped_mean
+from jaxvis.agents.onpolicy import clipped_mean, flatten_season, policy_log_prob, season_advantages
+from jaxvis.losses.policy import clipped_surrogate_loss, dpg_loss
 from jaxvis.networks import NetworkConfig
 from jaxvis.types import Transition
 
@@ -113,7 +114,7 @@ def test_defaults_paper_table_and_off_policy_weight():
         0.993,
         2e-4,
         0.2,
-        0.995,
+        0.95,
     )
     assert (config.num_epochs, config.num_minibatches, config.replay_batch_size) == (20, 8, 128)
     assert config.network.num_q == 1 and config.off_policy_weight == 0.2
@@ -192,6 +193,63 @@ def test_td_target_uses_the_target_network_and_bootstraps_truncation():
     np.testing.assert_allclose(loss, jnp.mean(jnp.square(y - q)), rtol=1e-5)
 
 
+def test_the_critic_takes_the_env_action_of_a_raw_sample():
+    """The buffer stores PPO-style raw samples; the env (and so Q) saw them clipped."""
+    agent = default_agent()
+    state = agent.init(jax.random.key(0))
+    batch = jax.tree.map(lambda x: x[0], make_transitions(3, (EPOCHS, REPLAY)))
+    raw = batch._replace(action=batch.action * 3.0)  # mostly beyond the bound
+    assert np.abs(raw.action).max() > 1.0
+    clipped = raw._replace(action=jnp.clip(raw.action, -1.0, 1.0))
+    losses = [ipg_critic_loss(state.params, agent.networks, state.target_params, b, 0.9)[0]
+              for b in (raw, clipped)]  # fmt: skip
+    np.testing.assert_allclose(*losses, rtol=1e-6)
+
+
+def test_the_default_target_lags_at_most_about_one_season():
+    """One critic step and one polyak step per epoch: the target keeps ``keep ** num_epochs``
+    of its old value over a season (0.995 ** 20 = 0.90 before, about 10 seasons of lag)."""
+    config = IPGConfig()
+    assert config.target_keep**config.num_epochs <= np.exp(-1.0)
+
+
+@pytest.mark.parametrize("nu", [0.0, 0.2, 1.0])
+def test_control_variate_loss_is_gu_s_estimator_on_one_scale(nu):
+    """With ``l = A - A_w``: the loss is ``((1 - nu) L_clip(l - mean l) + L_DPG) / std l``, so
+    the normalised on-policy part and the DPG part keep Gu et al.'s relative weights; nu = 0
+    gives Q-Prop's form, nu = 1 the DPG term alone."""
+    agent = make_agent(control_variate=True, nu=nu)
+    params, batch = agent.init(jax.random.key(0)).params, make_batch()
+    season, scale = agent._season_batch(params, batch.rollout)
+    nets, cfg = agent.networks, agent.config
+    adv, _ = season_advantages(nets, params, batch.rollout, cfg.gamma, cfg.gae_lambda, False)
+    obs, action = flatten_season((batch.rollout.obs, batch.rollout.action))
+    signal = adv.reshape(-1) - control_variate(nets, params, obs, action)
+    np.testing.assert_allclose(scale, 1.0 / jnp.std(signal), rtol=1e-4)
+    replay_obs = batch.replay.obs[0]
+
+    def loss(p):
+        f_s = nets.features(p, season.obs)
+        return ipg_policy_loss(p, f_s, nets, season, replay_obs, cfg, scale)[0]
+
+    def gu_estimator(p):
+        f_s = nets.features(p, season.obs)
+        log_pi, _ = policy_log_prob(nets, p, f_s, season.action, False)
+        on = clipped_surrogate_loss(log_pi, season.log_pi_old, signal - jnp.mean(signal),
+                                    cfg.clip_epsilon)  # fmt: skip
+        f_r = jax.lax.stop_gradient(nets.features(p, replay_obs))
+        q_mu = nets.q_apply(p, f_r, clipped_mean(nets, p, nets.features(p, replay_obs)))[..., 0]
+        return ((1.0 - nu) * on + dpg_loss(q_mu)) / jnp.std(signal)
+
+    np.testing.assert_allclose(loss(params), gu_estimator(params), rtol=1e-4, atol=1e-7)
+    chex.assert_trees_all_close(
+        jax.grad(loss)(params)["actor"],
+        jax.grad(gu_estimator)(params)["actor"],
+        rtol=1e-3,
+        atol=1e-7,
+    )
+
+
 def test_control_variate_is_the_action_gradient_taylor_term():
     agent = default_agent()
     params = agent.init(jax.random.key(0)).params
@@ -213,7 +271,7 @@ def test_dpg_term_trains_the_torso_through_mu_only_by_default():
     for through_state in (False, True):
         agent = make_agent(nu=1.0, dpg_through_critic_state=through_state)
         params = agent.init(jax.random.key(0)).params
-        season = agent._season_batch(params, batch.rollout)
+        season, _ = agent._season_batch(params, batch.rollout)
 
         def loss(p, agent=agent, season=season):
             f_s = agent.networks.features(p, season.obs)
@@ -232,7 +290,7 @@ def test_joint_step_adds_the_weighted_baseline_loss_and_leaves_the_critic_alone(
     baseline; the critic and its Adam state only move in the per-epoch critic step."""
     agent = make_agent(joint_step=True, num_minibatches=1)
     state, batch = agent.init(jax.random.key(0)), make_batch()
-    season = agent._season_batch(state.params, batch.rollout)
+    season, scale = agent._season_batch(state.params, batch.rollout)
     replay_obs = batch.replay.obs[0]
 
     def reference_loss(params):
@@ -247,7 +305,7 @@ def test_joint_step_adds_the_weighted_baseline_loss_and_leaves_the_critic_alone(
     adam = optax.adam(agent.config.learning_rate, eps=agent.config.adam_eps)
     updates, _ = adam.update(grads, adam.init(state.params), state.params)
     expected = optax.apply_updates(state.params, updates)
-    new, _ = jax.jit(agent._onpolicy_step)(replay_obs, state, season)
+    new, _ = jax.jit(agent._onpolicy_step)(replay_obs, scale, state, season)
     chex.assert_trees_all_close(new.params, expected, rtol=1e-5, atol=1e-7)
     chex.assert_trees_all_equal(new.critic_opt_state, state.critic_opt_state)
 

@@ -13,9 +13,16 @@ import optax
 import pytest
 from probe import TRAIN_STEP_SIZE, Collector, leaves_differ, make_reach_env, success_rate
 
-from jaxvis.agents.onpolicy import make_season_batch, minibatch_indices, season_advantages
+from jaxvis.agents.onpolicy import (
+    make_season_batch,
+    minibatch_indices,
+    policy_log_prob,
+    season_advantages,
+)
 from jaxvis.agents.ppo import PPOConfig, make_ppo, ppo_actor_loss
-from jaxvis.networks import NetworkConfig
+from jaxvis.networks import NetworkConfig, gaussian_log_prob_per_dim
+from jaxvis.training.seeds import stack_seeds
+from jaxvis.training.updates import make_update
 from jaxvis.types import Transition
 
 IMAGE = (8, 8, 3)
@@ -146,6 +153,22 @@ def test_truncation_bootstraps_unless_time_limit_is_terminal():
     np.testing.assert_allclose(target, adv + v_tm1, rtol=1e-5, atol=1e-6)
 
 
+def test_the_season_end_cut_bootstraps_even_with_time_limits_as_terminal():
+    """The harness cuts every env at the season's last row (``truncated``); only the env's
+    own time limits follow ``time_limit_as_terminal``."""
+    agent = default_agent()
+    params = agent.init(jax.random.key(0)).params
+    rollout = make_rollout()
+    rollout = rollout._replace(truncated=rollout.truncated | (np.arange(T) == T - 1)[:, None])
+    v_tm1 = agent.networks.value(params, rollout.obs)
+    v_t = agent.networks.value(params, rollout.next_obs)
+    for faithful in (False, True):
+        adv, _ = season_advantages(agent.networks, params, rollout, 0.9, 0.7, faithful)
+        np.testing.assert_allclose(adv[-1], 0.9 * v_t[-1] - v_tm1[-1], rtol=1e-5, atol=1e-6)
+    # The env's time limit at t = 1 still loses its bootstrap under the faithful switch.
+    np.testing.assert_allclose(adv[1, 0], -v_tm1[1, 0], rtol=1e-5)
+
+
 def test_season_batch_is_flat_normalised_and_per_dimension_on_request():
     agent = default_agent()
     params = agent.init(jax.random.key(0)).params
@@ -182,8 +205,10 @@ def test_update_keeps_structure_shapes_dtypes_and_traces_once():
         "actor/approx_kl",
         "actor/clip_fraction",
         "actor/entropy",
+        "update/epochs",
     }
     assert all(m.shape == () and bool(jnp.isfinite(m)) for m in metrics.values())
+    assert int(metrics["update/epochs"]) == agent.config.num_epochs
 
 
 def test_same_key_same_state_different_key_different_state():
@@ -257,6 +282,82 @@ def test_act_shapes_bounds_and_deterministic_mode():
     mode, _ = agent.act(state, obs, jax.random.key(1), deterministic=True)
     mean, _ = agent.networks.actor(state.params, obs)
     np.testing.assert_allclose(mode, jnp.clip(mean, -1.0, 1.0))
+
+
+def test_log_sigma_gradient_of_a_boundary_action_worked_numbers():
+    """mu 0.5, sigma 1, raw sample u = 1.7, env action clip(u) = 1: d log pi / d log sigma =
+    z^2 - 1 is +0.44 at the sample but -0.75 at the clipped action."""
+    grad = jax.grad(lambda log_std, x: gaussian_log_prob_per_dim(x, 0.5, log_std).sum())
+    np.testing.assert_allclose(grad(0.0, jnp.float32(1.7)), 0.44, rtol=1e-5)
+    np.testing.assert_allclose(grad(0.0, jnp.float32(1.0)), -0.75, rtol=1e-5)
+
+
+@pytest.mark.parametrize(("likelihood", "sign"), [("raw_sample", 1.0), ("clipped_action", -1.0)])
+def test_a_good_boundary_action_widens_sigma_only_on_the_raw_sample(likelihood, sign):
+    """What the agent has the collector store for an action past the bound: the raw sample
+    (d log pi / d log sigma > 0, so a positive advantage widens sigma) or the clipped action
+    (< 0: the original's sign error)."""
+    agent = make_agent(likelihood=likelihood)
+    state = agent.init(jax.random.key(0))
+    # The mean near 0.5 (bound * tanh of the bias; the kernel is near 0), sigma 1.
+    actor = state.params["actor"]
+    mean_layer = {**actor["mean"], "bias": jnp.full((2,), jnp.arctanh(0.5))}
+    state = state.replace(params={**state.params, "actor": {**actor, "mean": mean_layer}})
+    obs = np.repeat(make_rollout().obs[0], 8, axis=0)
+    action, extras = agent.act(state, obs, jax.random.key(3))
+    raw = np.asarray(extras["raw_action"])
+    expected = raw if likelihood == "raw_sample" else np.asarray(action)
+    np.testing.assert_array_equal(extras["stored_action"], expected)
+    f_s = agent.networks.features(state.params, obs)
+    mean = np.asarray(agent.networks.actor_apply(state.params, f_s)[0])
+    boundary = raw - mean > 1.0  # past the upper bound and past z = 1
+    assert boundary.any(), "pick a key that samples a boundary action"
+
+    def log_pi(log_std_param):
+        params = {**state.params, "actor": {**state.params["actor"], "log_std": log_std_param}}
+        return policy_log_prob(agent.networks, params, f_s, extras["stored_action"], True)[0]
+
+    log_std = state.params["actor"]["log_std"]
+    for b, d in zip(*np.nonzero(boundary), strict=True):
+        slope = jax.grad(lambda p, b=b, d=d: log_pi(p)[b, d])(log_std)[d]
+        assert sign * float(slope) > 0, (b, d, float(slope))
+
+
+def test_target_kl_stops_the_epochs_at_the_first_epoch_past_it():
+    """A target below any epoch's KL stops after epoch 1: the state is prepare, one epoch,
+    finish; a target above every epoch's KL runs them all, as no target does."""
+    rollout, key = make_rollout(), jax.random.key(4)
+    plain = make_agent(num_epochs=4)
+    state = plain.init(jax.random.key(0))
+    context, keys = jax.jit(plain.prepare)(state, rollout, key)
+    one, metrics = jax.jit(plain.epoch)(state, context, keys[0])
+    assert float(metrics["actor/approx_kl"]) > 0
+    full, full_metrics = jax.jit(plain.update)(state, rollout, key)
+    assert int(full_metrics["update/epochs"]) == 4
+    for target, want in ((1e-12, one), (1e6, full)):
+        agent = make_agent(num_epochs=4, target_kl=target)
+        new, new_metrics = jax.jit(agent.update)(state, rollout, key)
+        chex.assert_trees_all_close(new.params, want.params, rtol=1e-5, atol=1e-7)
+        assert int(new_metrics["update/epochs"]) == (1 if target < 1 else 4)
+
+
+@pytest.mark.parametrize("loop", ["scan", "host"])
+@pytest.mark.parametrize("path", ["vmap", "sequential"])
+def test_target_kl_is_per_seed_on_every_update_path(loop, path):
+    """Two seeds that stop at different epochs: each seed's result is its own single-seed
+    update's, whichever loop and seed path run them."""
+    agent = make_agent(num_epochs=4, target_kl=1e-4, learning_rate=3e-3)
+    states = [agent.init(jax.random.key(s)) for s in (0, 1)]
+    rollouts = [make_rollout(s) for s in (0, 1)]
+    keys = [jax.random.key(10 + s) for s in (0, 1)]
+    singles = [jax.jit(agent.update)(*args) for args in zip(states, rollouts, keys, strict=True)]
+    epochs = [int(m["update/epochs"]) for _, m in singles]
+    assert len(set(epochs)) == 2, f"the seeds should stop at different epochs, got {epochs}"
+    update = make_update(agent, path, loop)
+    new, metrics = update(stack_seeds(states), stack_seeds(rollouts), jnp.stack(keys))
+    np.testing.assert_array_equal(metrics["update/epochs"], epochs)
+    chex.assert_trees_all_close(new.params, stack_seeds([s.params for s, _ in singles]),
+                                rtol=1e-5, atol=1e-6)  # fmt: skip
 
 
 # ---- learning ------------------------------------------------------------------------------

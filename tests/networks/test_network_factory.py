@@ -121,8 +121,9 @@ def test_tanh_policy_has_linear_mean():
     np.testing.assert_allclose(mean, h @ actor["mean"]["kernel"], rtol=1e-4, atol=1e-6)
 
 
-@pytest.mark.parametrize(("policy", "bounds"),
-                         [("tanh_gaussian", (-20.0, 2.0)), ("clipped_gaussian", (-30.0, 5.0))])  # fmt: skip
+@pytest.mark.parametrize(
+    ("policy", "bounds"), [("tanh_gaussian", (-20.0, 2.0)), ("clipped_gaussian", (-30.0, 5.0))]
+)
 def test_sac_log_std_is_clamped_to_the_usual_range(policy, bounds):
     """SAC's tanh-Gaussian log-std lives in [-20, 2]; PPO/IPG's head stays unclamped."""
     nets, params, obs, _ = _build(policy=policy)

@@ -22,9 +22,12 @@ SEEDS, ENVS, STEPS = 2, 2, 24
 
 
 class UnevenSteps(gymnasium.Wrapper):
-    """Sleeps 0-6 ms per step, varying with the observation, so envs finish out of order."""
+    """Sleeps 0-6 ms per step, varying with the observation, so envs finish out of order; and
+    refuses actions outside the action space (the collector must clip what it stores)."""
 
     def step(self, action):
+        if not self.action_space.contains(np.asarray(action, np.float32)):
+            raise ValueError(f"the env got {action}, outside {self.action_space}")
         result = self.env.step(action)
         time.sleep(int(result[0].sum()) % 7 / 1000)
         return result
@@ -74,6 +77,9 @@ def test_ready_first_rows_equal_lockstep_rows(pool, goals):
     assert progress[-1] == STEPS * SEEDS * ENVS
     assert any(done % (SEEDS * ENVS) for done in progress)
     assert (lockstep.truncated[:, -1] | lockstep.terminated[:, -1]).all()  # the season cut
+    # PPO stores its raw Gaussian samples (sigma 1: a third past the bound); the env got
+    # them clipped (UnevenSteps refuses anything else).
+    assert np.abs(lockstep.action).max() > 1.0
 
 
 def test_episode_stats_books_in_time_order():

@@ -19,6 +19,16 @@ through ``mu`` only: the critic's state features are held constant in that term,
 the actor loss would train the shared torso to inflate ``Q`` (the original did; it is
 ``dpg_through_critic_state=True``, which made Q and V diverge on ImageReach). The actor's
 optimiser leaves the critic head itself unchanged.
+
+The critic and the control variate take the env action ``clip(a, -bound, bound)``, since the
+stored ``a`` is the raw Gaussian sample by default (``jaxvis.agents.onpolicy``).
+
+With the control variate, the learning signal ``l = A - A_w`` is normalised over the season,
+``(l - mean l) / std l``, and the DPG term's weight ``b`` is divided by the same ``std l``:
+the clipped surrogate is positively homogeneous in its signal, so the loss is then Gu et
+al.'s estimator ``(1 - nu) L_clip(l - mean l) + b L_DPG`` scaled by ``1 / std l`` as a whole,
+instead of one part normalised and the other not. Without the control variate the signal is
+the normalised ``A`` and ``b = nu``, as the original.
 """
 
 from __future__ import annotations
@@ -44,6 +54,7 @@ from jaxvis.agents.onpolicy import (
     finish_season,
     flatten_season,
     init_params,
+    kl_exceeded,
     make_season_batch,
     minibatch_step,
     onpolicy_parts,
@@ -52,7 +63,7 @@ from jaxvis.agents.onpolicy import (
     scan_minibatches,
     season_advantages,
 )
-from jaxvis.losses.policy import ipg_actor_loss, taylor_advantage
+from jaxvis.losses.policy import NORMALIZE_EPS, ipg_actor_loss, taylor_advantage
 from jaxvis.losses.value import mse_loss, td_target
 from jaxvis.networks import Networks
 from jaxvis.types import Metrics, Params, PRNGKey, Transition
@@ -104,14 +115,21 @@ def _q_sum(action: jax.Array, networks: Networks, params: Params, f_s: jax.Array
     return jnp.sum(networks.q_apply(params, f_s, action)[..., 0])
 
 
+def env_action(networks: Networks, action: jax.Array) -> jax.Array:
+    """What the env did with a stored action ``[..., A]``: ``clip(a, -bound, bound)``."""
+    bound = networks.config.action_bound
+    return jnp.clip(action, -bound, bound)
+
+
 def control_variate(
     networks: Networks, params: Params, obs: jax.Array, action: jax.Array
 ) -> jax.Array:
-    """``A_w(s, a) = grad_a Q_w(s, mu(s)) (a - mu(s))`` ``[N]`` (``losses.taylor_advantage``)."""
+    """``A_w(s, a) = grad_a Q_w(s, mu(s)) (a - mu(s))`` ``[N]`` (``losses.taylor_advantage``)
+    for the env actions ``a = clip(action)``."""
     f_s = networks.features(params, obs)
     mu = clipped_mean(networks, params, f_s)
     dq_da = jax.grad(_q_sum)(mu, networks, params, f_s)
-    return taylor_advantage(dq_da, action, mu)
+    return taylor_advantage(dq_da, env_action(networks, action), mu)
 
 
 def ipg_policy_loss(
@@ -121,12 +139,14 @@ def ipg_policy_loss(
     batch: SeasonBatch,
     replay_obs: jax.Array,
     config: IPGConfig,
+    dpg_scale: jax.Array | float = 1.0,
 ) -> tuple[jax.Array, Metrics]:
     """Actor loss ``(1 - nu) L_clip - b mean_{s~R} Q_w(s, mu(s)) - c_H H(pi)``.
 
-    ``losses.policy.ipg_actor_loss`` with ``b = config.off_policy_weight``; ``batch`` is an
-    on-policy minibatch ``[B]`` with torso features ``f_s [B, F]``, ``replay_obs`` the
-    epoch's replay states ``[B']``.
+    ``losses.policy.ipg_actor_loss`` with ``b = config.off_policy_weight * dpg_scale``
+    (``dpg_scale``: ``1 / std(A - A_w)`` with the control variate, module docstring);
+    ``batch`` is an on-policy minibatch ``[B]`` with torso features ``f_s [B, F]``,
+    ``replay_obs`` the epoch's replay states ``[B']``.
     """
     per_dim = config.per_dimension_ratio
     log_pi, log_std = policy_log_prob(networks, params, f_s, batch.action, per_dim)
@@ -141,7 +161,7 @@ def ipg_policy_loss(
         batch.signal,
         q_mu,
         config.nu,
-        config.off_policy_weight,
+        config.off_policy_weight * dpg_scale,
         config.clip_epsilon,
         per_dim,
     )
@@ -166,7 +186,7 @@ def ipg_critic_loss(
     mu_next = clipped_mean(networks, target_params, f_next)
     q_next = networks.q_apply(target_params, f_next, mu_next)[..., 0]
     y = jax.vmap(partial(td_target, gamma=gamma))(replay.reward, replay.terminated, q_next)
-    q = networks.q(params, replay.obs, replay.action)[..., 0]
+    q = networks.q(params, replay.obs, env_action(networks, replay.action))[..., 0]
     return mse_loss(q, y), {}
 
 
@@ -203,7 +223,9 @@ class IPGAgent:
     ) -> tuple[jax.Array, dict[str, jax.Array]]:
         """Env actions ``[B, A]`` for uint8 ``obs [B, ...]`` (``onpolicy.clipped_gaussian_act``)."""
         chex.assert_rank(obs, 1 + len(self.obs_shape))
-        return clipped_gaussian_act(self.networks, state.params, obs, key, deterministic)
+        return clipped_gaussian_act(
+            self.networks, state.params, obs, key, deterministic, self.config.likelihood
+        )
 
     def update(self, state: IPGState, batch: IPGBatch, key: PRNGKey) -> tuple[IPGState, Metrics]:
         """One season's update (module docstring). Metrics are means over the update."""
@@ -211,8 +233,9 @@ class IPGAgent:
 
     def prepare(
         self, state: IPGState, batch: IPGBatch, key: PRNGKey
-    ) -> tuple[SeasonBatch, tuple[jax.Array, Transition]]:
-        """The season batch, and per epoch a key and the epoch's replay batch."""
+    ) -> tuple[tuple[SeasonBatch, jax.Array], tuple[jax.Array, Transition]]:
+        """The season batch with the DPG term's scale, and per epoch a key and the epoch's
+        replay batch."""
         cfg = self.config
         check_rollout(batch.rollout, self.obs_shape, self.action_dim, self.config.network)
         check_rollout(batch.replay, self.obs_shape, self.action_dim, self.config.network)
@@ -223,13 +246,13 @@ class IPGAgent:
     def epoch(
         self,
         state: IPGState,
-        season: SeasonBatch,
+        context: tuple[SeasonBatch, jax.Array],
         x: tuple[PRNGKey, Transition],
         unroll: bool = False,
     ) -> tuple[IPGState, Metrics]:
         """All on-policy minibatches against one replay batch, then one critic step."""
-        key, replay = x
-        step = partial(self._onpolicy_step, replay.obs)
+        (season, dpg_scale), (key, replay) = context, x
+        step = partial(self._onpolicy_step, replay.obs, dpg_scale)
         cfg = self.config
         state, metrics = scan_minibatches(step, state, season, key, cfg.num_minibatches, unroll)
         state, critic_loss = self._critic_step(state, replay)
@@ -238,21 +261,33 @@ class IPGAgent:
     def finish(self, state: IPGState, metrics: Metrics) -> tuple[IPGState, Metrics]:
         return finish_season(state, metrics)
 
-    def _season_batch(self, params: Params, rollout: Transition) -> SeasonBatch:
-        """Shared GAE; with the control variate the signal is ``A - A_w`` before normalising."""
+    @property
+    def stops_early(self) -> bool:
+        return self.config.target_kl is not None
+
+    def stop_epochs(self, metrics: Metrics) -> jax.Array:
+        """After an epoch whose mean approx KL exceeds ``config.target_kl``."""
+        return kl_exceeded(self.config.target_kl, metrics)
+
+    def _season_batch(self, params: Params, rollout: Transition) -> tuple[SeasonBatch, jax.Array]:
+        """Shared GAE; with the control variate the signal is ``A - A_w`` before normalising
+        and the DPG scale ``1 / std(A - A_w)`` (module docstring), else 1."""
         cfg = self.config
         adv, target = season_advantages(
             self.networks, params, rollout, cfg.gamma, cfg.gae_lambda, cfg.time_limit_as_terminal
         )
+        dpg_scale = jnp.ones((), jnp.float32)
         if cfg.control_variate:
             obs, action = flatten_season((rollout.obs, rollout.action))
             adv = adv - control_variate(self.networks, params, obs, action).reshape(adv.shape)
-        return make_season_batch(
+            dpg_scale = 1.0 / (jnp.std(adv) + NORMALIZE_EPS)
+        season = make_season_batch(
             self.networks, params, rollout, adv, target, cfg.per_dimension_ratio
         )
+        return season, jax.lax.stop_gradient(dpg_scale)
 
     def _onpolicy_step(
-        self, replay_obs: jax.Array, state: IPGState, batch: SeasonBatch
+        self, replay_obs: jax.Array, dpg_scale: jax.Array, state: IPGState, batch: SeasonBatch
     ) -> tuple[IPGState, Metrics]:
         """One actor step, then one baseline step (the original's order), or the joint step
         (``onpolicy.minibatch_step``)."""
@@ -262,6 +297,7 @@ class IPGAgent:
             batch=batch,
             replay_obs=replay_obs,
             config=self.config,
+            dpg_scale=dpg_scale,
         )
         return minibatch_step(self, state, actor_loss, batch)
 

@@ -32,19 +32,33 @@ class IPGConfig:
     clip_epsilon: float = 0.2  # clip range of the on-policy PPO term (original)
     entropy_coef: float = 0.0  # entropy bonus weight in the actor loss (original: none)
     per_dimension_ratio: bool = False  # one ratio per action dim (original) vs joint (standard)
-    time_limit_as_terminal: bool = False  # no GAE bootstrap through truncation (original: True)
+    # True: no GAE bootstrap through env time limits (original); the season-end cut bootstraps
+    time_limit_as_terminal: bool = False
     # One Adam step per minibatch on actor loss + baseline_coef * baseline loss, the torso run
     # once (Stable-Baselines3, CleanRL), instead of the original's actor step then baseline
     # step with an Adam each: about half the compute per minibatch (opt-in, not the spec).
     joint_step: bool = False
     baseline_coef: float = 0.5  # weight of the baseline loss in the joint step (SB3 vf_coef)
+    # Which action the likelihood ratio is taken on: the raw Gaussian sample (SB3, CleanRL),
+    # or the clipped env action under the unclipped density (the original; agents.onpolicy).
+    likelihood: str = "raw_sample"
+    # Stop the season's epochs after one whose mean approx KL exceeds this (SB3's target_kl);
+    # None runs every epoch, as the original.
+    target_kl: float | None = None
     nu: float = 0.2  # interpolation weight of the off-policy DPG term (original, Gu et al.)
     control_variate: bool = False  # learning signal A - A_w, off-policy weight 1 (original off)
     off_policy_scale: str = "correct"  # 'original' divides the weight by the replay batch
     dpg_through_critic_state: bool = False  # DPG also trains torso via Q's input (original)
     replay_batch_size: int = 128  # replay transitions per epoch (original batch 128)
     replay_capacity: int = 20_000  # replay buffer size, used by the host loop (original)
-    target_keep: float = 0.995  # polyak keep-fraction of the target Q/actor/torso (SPEC tau)
+    # Polyak keep-fraction of the target torso/actor/critic per critic step (one a epoch).
+    # keep ** num_epochs = 0.36 of the old target is left after a season (time constant one
+    # season; exp(-1 / num_epochs) gives that lag for other epoch counts). SPEC's 0.995 left
+    # 0.90 a season, a lag of about 10 seasons. On the probe task (4 critic steps a season)
+    # the one-season lag (0.78) scored 0.255 / 0.785 over seeds 2 / 3, 0.995 scored
+    # 0.31 / 0.265 / 0.215 / 0.36 over seeds 0-3 (README). The original had no target
+    # network; the closest setting is 0, a target equal to the online net after each step.
+    target_keep: float = 0.95
 
     def __post_init__(self) -> None:
         check_onpolicy_fields(self)

@@ -28,6 +28,7 @@ from jaxvis.agents.onpolicy import (
     clipped_gaussian_act,
     finish_season,
     init_params,
+    kl_exceeded,
     make_season_batch,
     minibatch_step,
     onpolicy_parts,
@@ -107,7 +108,9 @@ class PPOAgent:
     ) -> tuple[jax.Array, dict[str, jax.Array]]:
         """Env actions ``[B, A]`` for uint8 ``obs [B, ...]`` (``onpolicy.clipped_gaussian_act``)."""
         chex.assert_rank(obs, 1 + len(self.obs_shape))
-        return clipped_gaussian_act(self.networks, state.params, obs, key, deterministic)
+        return clipped_gaussian_act(
+            self.networks, state.params, obs, key, deterministic, self.config.likelihood
+        )
 
     def update(
         self, state: PPOState, rollout: Transition, key: PRNGKey
@@ -145,6 +148,14 @@ class PPOAgent:
 
     def finish(self, state: PPOState, metrics: Metrics) -> tuple[PPOState, Metrics]:
         return finish_season(state, metrics)
+
+    @property
+    def stops_early(self) -> bool:
+        return self.config.target_kl is not None
+
+    def stop_epochs(self, metrics: Metrics) -> jax.Array:
+        """After an epoch whose mean approx KL exceeds ``config.target_kl``."""
+        return kl_exceeded(self.config.target_kl, metrics)
 
     def _minibatch_step(self, state: PPOState, batch: SeasonBatch) -> tuple[PPOState, Metrics]:
         """One actor step, then one baseline step (the original's order), or the joint step

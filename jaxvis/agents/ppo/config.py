@@ -30,12 +30,19 @@ class PPOConfig:
     clip_epsilon: float = 0.2  # PPO clip range (original)
     entropy_coef: float = 0.0  # entropy bonus weight (original c2 = 0)
     per_dimension_ratio: bool = False  # one ratio per action dim (original) vs joint (standard)
-    time_limit_as_terminal: bool = False  # no bootstrap through truncation (original: True)
+    # True: no bootstrap through env time limits (original); the season-end cut always bootstraps
+    time_limit_as_terminal: bool = False
     # One Adam step per minibatch on actor loss + baseline_coef * baseline loss, the torso run
     # once (Stable-Baselines3, CleanRL), instead of the original's actor step then baseline
     # step with an Adam each: about half the compute per minibatch (opt-in, not the spec).
     joint_step: bool = False
     baseline_coef: float = 0.5  # weight of the baseline loss in the joint step (SB3 vf_coef)
+    # Which action the likelihood ratio is taken on: the raw Gaussian sample (SB3, CleanRL),
+    # or the clipped env action under the unclipped density (the original; agents.onpolicy).
+    likelihood: str = "raw_sample"
+    # Stop the season's epochs after one whose mean approx KL exceeds this (SB3's target_kl);
+    # None runs every epoch, as the original.
+    target_kl: float | None = None
 
     def __post_init__(self) -> None:
         check_onpolicy_fields(self)

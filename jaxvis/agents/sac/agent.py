@@ -271,6 +271,11 @@ class SACAgent:
     def finish(self, state: SACState, metrics: Metrics) -> tuple[SACState, Metrics]:
         return state, jax.tree.map(lambda m: m[-1], metrics)
 
+    stops_early = False  # every owed gradient step runs
+
+    def stop_epochs(self, metrics: Metrics) -> jax.Array:
+        return jnp.zeros((), bool)
+
     def _check_batch(self, batch: Transition) -> None:
         """Shapes ``[B]``/``[B, A]``/``[B, *obs_shape]`` and dtypes of a replay batch."""
         batch_size = batch.reward.shape[0]
