@@ -17,10 +17,20 @@ next observations ``s'_0 .. s'_{L-1}``, the hindsight goal ``g`` is
 - ``success``: a uniform entry of a bounded :class:`SuccessStore` of next observations that
   earned env reward 1 (from any episode); ``final`` while the store is empty;
 
-and the hindsight reward is ``r = 1[||phi(g) - phi(s'_i)||_2 < h]`` with ``phi`` the
-normalised pixels ``x / 255`` (the whole array, stacks included) or, for ``-F``, the feature
-network's output. The relabelled ``terminated`` is ``r = 1`` or env termination; with
-``ignore_env_termination`` it is ``r = 1`` alone, as in the original.
+and the hindsight reward is ``r = 1[d(g, s'_i) < h]`` with ``d = ||phi(g) - phi(s'_i)||_2``
+and ``phi`` the normalised pixels ``x / 255`` (the whole array, stacks included) or, for
+``-F``, the feature network's output. The relabelled ``terminated`` is ``r = 1`` or env
+termination; with ``ignore_env_termination`` it is ``r = 1`` alone, as in the original.
+
+The threshold is absolute by default (``threshold_scale='absolute'``, the paper's ``h = 0.3``
+on either distance). On features that makes ``-F`` call nearly every goal reached: the
+untrained torso maps one Kuka episode's frames a median 0.011 apart (pixels: 1.5), so every
+relabelled copy gets ``r = 1`` whatever its goal, in the original as here. With
+``threshold_scale='median'`` the distance is divided by the batch's median distance between
+the next observations of *different* draws, ``median_b d(s'_b, s'_{b+1})`` (rows of one
+batch), so ``h`` is a fraction of the typical distance between two replay states on either
+``phi``, whatever the features' scale. The fraction of relabelled copies rewarded is logged
+per season (``her/relabel_reward_rate``, :func:`relabel_reward_rate`).
 
 :func:`her_sample` returns ``n = B / (k + 1)`` uniformly drawn env transitions with their
 desired goal, env reward and env termination, followed by ``k`` relabelled copies of them
@@ -32,7 +42,7 @@ leading seed axis of the buffer state, store and key.
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import chex
 import flax.struct
@@ -44,6 +54,7 @@ from jaxvis.replay.buffer import BufferState, EpisodeInfo
 from jaxvis.types import GoalTransition, PRNGKey, Transition
 
 STRATEGIES = ("future", "final", "success")
+THRESHOLD_SCALES = ("absolute", "median")
 HER_NAMES = ("none", *STRATEGIES, *(f"{s}-F" for s in STRATEGIES))
 
 FeaturesFn = Callable[[jax.Array], jax.Array]  # obs [B, ...] -> features [B, D]
@@ -61,6 +72,9 @@ class HERConfig:
     strategy: str  # hindsight goal source: 'future' | 'final' | 'success'
     feature_distance: bool = False  # the "-F" variants: distance on features, not pixels
     threshold: float = 0.3  # h: goal reached iff distance < h (original: 0.3)
+    # 'absolute': h in the distance's own units (the paper); 'median': h times the batch's
+    # median distance between different draws' next observations (module docstring).
+    threshold_scale: str = "absolute"
     k: int = 1  # relabelled copies per sampled transition (original: 1)
     success_capacity: int = 1000  # SuccessStore size (original: deque maxlen 1000)
     # True reproduces the original: a relabelled copy is terminal only if its goal is reached.
@@ -69,6 +83,8 @@ class HERConfig:
     def __post_init__(self) -> None:
         if self.strategy not in STRATEGIES:
             _reject("strategy", self.strategy, str(STRATEGIES))
+        if self.threshold_scale not in THRESHOLD_SCALES:
+            _reject("threshold_scale", self.threshold_scale, str(THRESHOLD_SCALES))
         for name in ("feature_distance", "ignore_env_termination"):
             if not isinstance(getattr(self, name), bool):
                 _reject(name, getattr(self, name), "True or False")
@@ -82,19 +98,19 @@ class HERConfig:
                 _reject(name, value, "an int >= 1")
 
 
-def parse_her(name: str) -> HERConfig | None:
-    """The config of a CLI HER name: None for 'none', ``HERConfig(strategy=s)`` for 's' and
-    ``HERConfig(strategy=s, feature_distance=True)`` for 's-F'.
+def parse_her(name: str, **options: Any) -> HERConfig | None:
+    """The config of a CLI HER name: None for 'none', ``HERConfig(strategy=s, **options)``
+    for 's' and ``HERConfig(strategy=s, feature_distance=True, **options)`` for 's-F'.
 
     Raises:
-        ValueError: for a name not in ``HER_NAMES``, listing them.
+        ValueError: for a name not in ``HER_NAMES``, listing them, or a bad option value.
     """
     if name not in HER_NAMES:
         raise ValueError(f"her={name!r} is not allowed; allowed: {HER_NAMES}")
     if name == "none":
         return None
     strategy, _, suffix = name.partition("-")
-    return HERConfig(strategy=strategy, feature_distance=suffix == "F")
+    return HERConfig(strategy=strategy, feature_distance=suffix == "F", **options)
 
 
 @flax.struct.dataclass
@@ -147,12 +163,26 @@ def _normalised(obs: jax.Array) -> jax.Array:
     return obs.reshape(obs.shape[0], -1).astype(jnp.float32) * scale
 
 
-def _reached(achieved: jax.Array, goal: jax.Array, threshold: float) -> jax.Array:
-    """float32 ``[B]``: ``1[||goal - achieved||_2 < threshold]`` over the rows ``[B, D]``."""
-    return (jnp.linalg.norm(goal - achieved, axis=-1) < threshold).astype(jnp.float32)
+def median_neighbour_distance(achieved: jax.Array) -> jax.Array:
+    """float32 ``[]``: ``median_b ||phi_b - phi_{b+1}||_2`` over rows ``[B, D]`` (cyclic), the
+    typical distance between two different draws of one batch (module docstring)."""
+    return jnp.median(jnp.linalg.norm(achieved - jnp.roll(achieved, 1, axis=0), axis=-1))
 
 
-def hindsight_reward(achieved: jax.Array, goal: jax.Array, threshold: float) -> jax.Array:
+def _reached(
+    achieved: jax.Array, goal: jax.Array, threshold: float, scale: str = "absolute"
+) -> jax.Array:
+    """float32 ``[B]``: ``1[||goal - achieved||_2 < threshold]`` over the rows ``[B, D]``, the
+    threshold times :func:`median_neighbour_distance` with ``scale='median'``."""
+    distance = jnp.linalg.norm(goal - achieved, axis=-1)
+    if scale == "median":
+        threshold = threshold * median_neighbour_distance(achieved)
+    return (distance < threshold).astype(jnp.float32)
+
+
+def hindsight_reward(
+    achieved: jax.Array, goal: jax.Array, threshold: float, scale: str = "absolute"
+) -> jax.Array:
     """Pixel hindsight reward ``1[||g / 255 - s' / 255||_2 < h]``, float32 ``[B]``.
 
     Args:
@@ -160,14 +190,19 @@ def hindsight_reward(achieved: jax.Array, goal: jax.Array, threshold: float) -> 
             other dtypes used as they are); the norm is over the whole array of each row.
         goal: goals ``g``, same shape and dtype.
         threshold: ``h``.
+        scale: ``'absolute'`` or ``'median'`` (module docstring).
     """
     chex.assert_equal_shape([achieved, goal])
     chex.assert_rank(achieved, {2, 3, 4, 5})
-    return _reached(_normalised(achieved), _normalised(goal), threshold)
+    return _reached(_normalised(achieved), _normalised(goal), threshold, scale)
 
 
 def feature_hindsight_reward(
-    features_fn: FeaturesFn, achieved: jax.Array, goal: jax.Array, threshold: float
+    features_fn: FeaturesFn,
+    achieved: jax.Array,
+    goal: jax.Array,
+    threshold: float,
+    scale: str = "absolute",
 ) -> jax.Array:
     """Feature hindsight reward ``1[||phi(g) - phi(s')||_2 < h]``, float32 ``[B]``.
 
@@ -177,13 +212,14 @@ def feature_hindsight_reward(
         achieved: next observations ``s'`` ``[B, ...]``.
         goal: goals ``g``, same shape and dtype.
         threshold: ``h``.
+        scale: ``'absolute'`` or ``'median'`` (module docstring).
     """
     chex.assert_equal_shape([achieved, goal])
     # One forward pass over both halves.
     features = features_fn(jnp.concatenate([achieved, goal]))
     chex.assert_rank(features, 2)
     phi_achieved, phi_goal = jnp.split(features.astype(jnp.float32), 2)
-    return _reached(phi_achieved, phi_goal, threshold)
+    return _reached(phi_achieved, phi_goal, threshold, scale)
 
 
 def _final_goals(state: BufferState, info: EpisodeInfo) -> jax.Array:
@@ -248,10 +284,11 @@ def relabel(
     """
     if config.feature_distance and features_fn is None:
         raise ValueError("HERConfig.feature_distance=True needs a features_fn, got None")
+    h, scale = config.threshold, config.threshold_scale
     if config.feature_distance:
-        reward = feature_hindsight_reward(features_fn, batch.next_obs, goal, config.threshold)
+        reward = feature_hindsight_reward(features_fn, batch.next_obs, goal, h, scale)
     else:
-        reward = hindsight_reward(batch.next_obs, goal, config.threshold)
+        reward = hindsight_reward(batch.next_obs, goal, h, scale)
     reached = reward > 0
     terminated = reached if config.ignore_env_termination else reached | batch.terminated
     return GoalTransition(*batch._replace(reward=reward, terminated=terminated), goal=goal)
@@ -302,3 +339,11 @@ def her_sample(
     goal = select_goals(buffer_state, success_store, info, goal_key, config.strategy)
     relabelled = relabel(_repeat(batch, config.k), goal, config, features_fn)
     return jax.tree.map(lambda *x: jnp.concatenate(x), base, relabelled)
+
+
+def relabel_reward_rate(reward: jax.Array, k: int) -> jax.Array:
+    """The fraction of relabelled copies rewarded, ``[...]``, from HER batch rewards
+    ``[..., B]`` (:func:`her_sample`'s layout: the first ``B / (k + 1)`` rows are the env
+    transitions, the rest their relabelled copies)."""
+    batch_size = reward.shape[-1]
+    return jnp.mean(reward[..., batch_size // (k + 1) :], axis=-1)

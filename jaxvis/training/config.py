@@ -34,13 +34,15 @@ from jaxvis.agents.ipg.config import IPGConfig
 from jaxvis.agents.ppo.config import PPOConfig
 from jaxvis.agents.sac.config import SACConfig
 from jaxvis.envs.spaces import check_env_id, is_vector_env
+from jaxvis.replay.her import parse_her
 from jaxvis.training.seeds import SEED_PATHS
 
 AgentConfig = SACConfig | PPOConfig | IPGConfig
 
 ALGOS = ("sac", "ppo", "ipg")
 AGENT_CONFIGS: dict[str, type] = {"sac": SACConfig, "ppo": PPOConfig, "ipg": IPGConfig}
-# HER goal choice (paper Sec. III-F); '-F' variants relabel only failed episodes.
+# HER goal choice (paper Sec. III-F); the '-F' variants measure goal distance on the torso's
+# features instead of pixels.
 HER_MODES = ("none", "success", "final", "future", "success-F", "final-F", "future-F")
 UPDATE_LOOPS = ("auto", "scan", "host")
 PRESETS = ("code", "paper-table")
@@ -112,6 +114,11 @@ class RunConfig:
     # The N updates of one host call: 'scan' = one lax.scan, 'host' = a Python loop of jitted
     # steps, 'auto' = the loop's choice per backend (XLA:CPU compiles long scans slowly).
     update_loop: str = "auto"
+    her_threshold: float = 0.3  # HER's h: a hindsight goal is reached iff distance < h
+    # 'absolute' (the paper's h) or 'median' (h x the batch's median distance between
+    # different replay states; jaxvis.replay.her): the scale-free option for '-F'.
+    her_threshold_scale: str = "absolute"
+    her_k: int = 1  # relabelled copies per sampled transition (original: 1, a 1:1 mix)
     agent: AgentConfig = dataclasses.field(default_factory=IPGConfig)  # matches algo
 
     def __post_init__(self) -> None:
@@ -119,6 +126,11 @@ class RunConfig:
         _check_choice("her", self.her, HER_MODES)
         if self.algo == "ppo" and self.her != "none":
             _fail("her", self.her, "'none' with algo='ppo' (HER relabels a replay buffer)")
+        try:
+            parse_her("future", **self.her_options)
+        except ValueError as error:
+            name = str(error).removeprefix("HERConfig.")
+            raise ValueError(f"RunConfig.her_{name}") from None
         try:
             check_env_id(self.env)
         except ValueError as error:
@@ -145,6 +157,16 @@ class RunConfig:
         steps = getattr(self.agent, "season_steps", self.season_steps)
         if steps != self.season_steps:
             _fail("agent.season_steps", steps, f"season_steps={self.season_steps}")
+        batch_name = "replay_batch_size" if self.algo == "ipg" else "batch_size"
+        batch = getattr(self.agent, batch_name, None)
+        if self.her != "none" and batch % (self.her_k + 1):
+            _fail(f"agent.{batch_name}", batch, f"a multiple of her_k + 1 = {self.her_k + 1}")
+
+    @property
+    def her_options(self) -> dict[str, Any]:
+        """The ``HERConfig`` fields this config sets (``replay.her.parse_her``)."""
+        return {"threshold": self.her_threshold, "threshold_scale": self.her_threshold_scale,
+                "k": self.her_k}  # fmt: skip
 
 
 def default_agent(algo: str, preset: str = "code") -> AgentConfig:

@@ -25,7 +25,13 @@ from jaxvis.agents.ipg.agent import IPGBatch
 from jaxvis.agents.sac.schedule import updates_due
 from jaxvis.networks.goal import pair_goal_transition
 from jaxvis.replay import buffer as replay
-from jaxvis.replay.her import HERConfig, SuccessStore, her_sample, success_add
+from jaxvis.replay.her import (
+    HERConfig,
+    SuccessStore,
+    her_sample,
+    relabel_reward_rate,
+    success_add,
+)
 from jaxvis.training.collect import plain, stack_rows
 from jaxvis.training.seeds import over_seeds, seed_slice
 from jaxvis.training.updates import make_update
@@ -168,7 +174,12 @@ class IPGLearner(PPOLearner):
         self.sample = jax.jit(jax.vmap(sample))
 
     def init_buffer(self, example: Transition, num_envs: int) -> replay.BufferState:
-        return replay.init(example, self.agent.config.replay_capacity, num_envs)
+        return replay.init(
+            example,
+            self.agent.config.replay_capacity,
+            num_envs,
+            frame_stack=self.agent.config.network.frame_stack,
+        )
 
     def season_update(
         self, learner: LearnerState, rows: Transition, counters: dict
@@ -182,7 +193,18 @@ class IPGLearner(PPOLearner):
         batch = IPGBatch(rollout=rollout, replay=replay_batches)
         agent, metrics = self.update(learner.agent, batch, update_key)
         check_finite(metrics, np.ones(len(learner.key), bool))
-        return learner.replace(agent=agent, key=key), metrics
+        return learner.replace(agent=agent, key=key), {
+            **metrics,
+            **her_metrics(self.her, replay_batches),
+        }
+
+
+def her_metrics(her: HERConfig | None, batches: Transition) -> Metrics:
+    """``{'her/relabel_reward_rate': [S]}`` of HER batches ``[S, N, B]`` (none without HER)."""
+    if her is None:
+        return {}
+    rate = relabel_reward_rate(batches.reward, her.k)
+    return {"her/relabel_reward_rate": jnp.mean(rate, axis=-1)}
 
 
 @dataclasses.dataclass
@@ -211,7 +233,12 @@ class SACLearner:
         self.metric_counts = np.zeros(0)
 
     def init_buffer(self, example: Transition, num_envs: int) -> replay.BufferState:
-        return replay.init(example, self.agent.config.replay_capacity, num_envs)
+        return replay.init(
+            example,
+            self.agent.config.replay_capacity,
+            num_envs,
+            frame_stack=self.agent.config.network.frame_stack,
+        )
 
     def on_step(self, learner: LearnerState, rows: list[Transition], counters: dict) -> Any:
         """After each env step: flush and run the owed gradient steps, if any."""
@@ -241,7 +268,7 @@ class SACLearner:
             agent, metrics = self.update(learner.agent, batch, update_key)
         else:
             agent, metrics = self._update_some(learner.agent, batch, update_key, active)
-        self._accumulate(metrics, active)
+        self._accumulate({**metrics, **her_metrics(self.her, batches)}, active)
         return learner.replace(agent=agent, key=key)
 
     def _update_some(self, agent: Any, batch: Transition, keys: jax.Array, active: np.ndarray):

@@ -56,6 +56,7 @@ LOSS_COLUMNS = {
         "actor/clip_fraction",
         "actor/entropy",
         "baseline/loss",
+        "update/epochs",
     ),
     "ipg": (
         "actor/loss",
@@ -65,9 +66,12 @@ LOSS_COLUMNS = {
         "actor/entropy",
         "baseline/loss",
         "critic/loss",
+        "update/epochs",
     ),
     "sac": ("critic/loss", "critic/q_mean", "actor/loss", "actor/entropy", "alpha/loss", "alpha"),
 }
+# HER runs: the fraction of relabelled replay copies whose hindsight goal counts as reached.
+HER_COLUMNS = ("her/relabel_reward_rate",)
 TAIL_COLUMNS = ("steps_per_s", "update_s", "wall_time")
 EVAL_SEED_OFFSET = 10_000_000  # evaluation env seeds never overlap the training envs'
 
@@ -76,8 +80,13 @@ class Interrupted(Exception):
     """SIGINT/SIGTERM arrived; raised at the next env step."""
 
 
-def metric_columns(algo: str) -> tuple[str, ...]:
-    return (*BASE_COLUMNS, *LOSS_COLUMNS[algo], *TAIL_COLUMNS)
+def loss_columns(algo: str, her: str = "none") -> tuple[str, ...]:
+    """The update's metric columns of ``algo``, with HER's when ``her`` is not 'none'."""
+    return (*LOSS_COLUMNS[algo], *(HER_COLUMNS if her != "none" else ()))
+
+
+def metric_columns(algo: str, her: str = "none") -> tuple[str, ...]:
+    return (*BASE_COLUMNS, *loss_columns(algo, her), *TAIL_COLUMNS)
 
 
 def env_wrappers(config: RunConfig) -> tuple:
@@ -125,7 +134,7 @@ class Trainer:
         cfg = self.config
         # Validation gets its own envs of the same kind (seeded apart at reset).
         self.env, self.eval_env = make_env(cfg), make_env(cfg)
-        self.her = parse_her(cfg.her)
+        self.her = parse_her(cfg.her, **cfg.her_options)
         obs_space = agent_obs_space(self.env.single_observation_space, self.her is not None)
         self.agent = MAKERS[cfg.algo](cfg.agent, obs_space, self.env.single_action_space)
         self.learner = LEARNERS[cfg.algo](self.agent, cfg.seed_path, cfg.update_loop, self.her)
@@ -157,7 +166,9 @@ class Trainer:
 
     def run(self, state: LearnerState, progress: ConsoleProgress) -> LearnerState:
         """Seasons from ``counters['season']`` to ``config.seasons``; checkpoints as it goes."""
-        csv = MetricsCSV(self.run_dir / "metrics.csv", metric_columns(self.config.algo))
+        csv = MetricsCSV(
+            self.run_dir / "metrics.csv", metric_columns(self.config.algo, self.config.her)
+        )
         csv.truncate_after(self.counters["season"] - 1)
         tb = TensorBoardWriter(self.run_dir / "tensorboard", purge_step=self.counters["season"])
         saved = self.counters["season"]
@@ -265,7 +276,7 @@ class Trainer:
             # NaN where no gradient step ran this season (SAC's warm-up).
             **{
                 k: np.asarray(losses.get(k, np.full(cfg.seeds, np.nan)))
-                for k in LOSS_COLUMNS[cfg.algo]
+                for k in loss_columns(cfg.algo, cfg.her)
             },
             "steps_per_s": np.full(cfg.seeds, steps * self.env.num_envs / train_time),
             "update_s": np.full(cfg.seeds, self.update_seconds),

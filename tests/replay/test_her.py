@@ -25,7 +25,9 @@ from jaxvis.replay import (
     her_sample,
     hindsight_reward,
     init,
+    median_neighbour_distance,
     parse_her,
+    relabel_reward_rate,
     success_add,
     success_init,
 )
@@ -329,6 +331,42 @@ def test_feature_variant_with_the_real_feature_network():
     # All-zero params map every frame to the same features: every goal is reached.
     _, (zeroed,) = _split(sample(jax.tree.map(jnp.zeros_like, params)), 1)
     np.testing.assert_array_equal(zeroed.reward, 1.0)
+
+
+@pytest.mark.parametrize("feature_distance", [False, True])
+def test_median_threshold_is_scale_free(feature_distance):
+    """``threshold_scale='median'``: the same rewards whatever the features' scale; the
+    absolute threshold calls every goal reached once the features shrink (the ``-F``
+    artefact of an untrained torso)."""
+    state = _fill(_rows(LENGTHS, 20))
+
+    def rewards(scale, threshold_scale):
+        config = HERConfig(strategy="future", feature_distance=feature_distance,
+                           threshold_scale=threshold_scale)  # fmt: skip
+        fn = functools.partial(_scaled_features, jnp.float32(scale))
+        if not feature_distance:  # pixels: shrink the frames' contrast instead
+            scaled = state.replace(
+                frames=(state.frames * scale).astype(jnp.uint8),
+                last_frame=(state.last_frame * scale).astype(jnp.uint8),
+            )
+            return _split(her_sample(scaled, None, jax.random.key(5), 256, config), 1)[1][0].reward
+        return _split(her_sample(state, None, jax.random.key(5), 256, config, fn), 1)[1][0].reward
+
+    small = 1e-3 if feature_distance else 0.25
+    median = rewards(1.0, "median")
+    np.testing.assert_array_equal(median, rewards(small, "median"))
+    assert 0 < median.mean() < 1
+    if feature_distance:
+        assert rewards(small, "absolute").mean() == 1.0
+
+
+def test_median_neighbour_distance_and_relabel_reward_rate_worked_numbers():
+    rows = jnp.array([[0.0], [1.0], [3.0], [6.0]])  # cyclic neighbour distances 6, 1, 2, 3
+    np.testing.assert_allclose(median_neighbour_distance(rows), 2.5)
+    reward = jnp.array([[1.0, 0.0, 1.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0, 1.0, 1.0]])
+    # k = 2: rows 0-1 are the env transitions, rows 2-5 the relabelled copies.
+    np.testing.assert_allclose(relabel_reward_rate(reward, 2), [0.5, 0.75])
+    np.testing.assert_allclose(relabel_reward_rate(reward, 1), [1 / 3, 1.0])
 
 
 # BATCH LAYOUT

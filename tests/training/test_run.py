@@ -57,7 +57,19 @@ SMOKE = [
     ("ipg", []),
     ("sac", []),
     ("ipg", ["--her", "future"]),
-    ("ipg", ["--her", "final-F", "--attention", "luong", "--arch", "1"]),
+    (
+        "ipg",
+        [
+            "--her",
+            "final-F",
+            "--attention",
+            "luong",
+            "--arch",
+            "1",
+            "--set",
+            "her_threshold_scale=median",
+        ],
+    ),
     ("sac", ["--her", "success"]),
     ("ppo", ["--stack", "3", "--lstm"]),
     # A state-vector gymnasium task (the MLP torso); 200 steps finish one episode a season.
@@ -73,7 +85,10 @@ def test_cli_trains_two_seeds_and_writes_finite_metrics(tmp_path, algo, extra):
     rows = read_metrics(out)
     assert [(r["seed"], r["season"]) for r in rows] == [("0", "0"), ("1", "0"), ("0", "1"),
                                                         ("1", "1")]  # fmt: skip
-    assert tuple(rows[0]) == metric_columns(algo)
+    her = extra[extra.index("--her") + 1] if "--her" in extra else "none"
+    assert tuple(rows[0]) == metric_columns(algo, her)
+    if her != "none":  # the fraction of relabelled copies rewarded
+        assert all(0.0 <= float(r["her/relabel_reward_rate"]) <= 1.0 for r in rows)
     for row in rows:
         for name, value in row.items():
             assert value != "" and math.isfinite(float(value)), (name, value)
