@@ -14,7 +14,6 @@ same env. Estimators: ``jaxvis/stats.py``. Needs the ``plot`` extra (matplotlib)
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from pathlib import Path
 from typing import NamedTuple
@@ -23,6 +22,7 @@ import numpy as np
 
 from jaxvis import stats
 from jaxvis.training.config import CONFIG_FILENAME, RunConfig, read_config
+from jaxvis.training.curves import read_curves as curves_of_run
 
 PANELS = (("season_score", "training (season score)"), ("val_score", "validation"))
 COLUMNS = ("season_score", "mean_season_score", "val_score")
@@ -38,29 +38,9 @@ class Run(NamedTuple):
 
 
 def read_curves(run_dir: Path) -> dict[str, np.ndarray]:
-    """``{column: [seeds, seasons]}`` of ``run_dir/metrics.csv`` for COLUMNS.
-
-    A (seed, season) cell missing from the file (a seed that stopped early) is NaN, and a
-    repeated row (a resumed season) keeps its last value.
-
-    Raises:
-        ValueError: the file has no rows or lacks one of ``seed``, ``season`` and COLUMNS.
-    """
-    path = run_dir / "metrics.csv"
-    with open(path, newline="") as handle:
-        reader = csv.DictReader(handle)
-        rows = list(reader)
-    missing = sorted({"seed", "season", *COLUMNS} - set(reader.fieldnames or ()))
-    if missing or not rows:
-        raise ValueError(f"{str(path)!r} has no rows or lacks the columns {missing}")
-    seeds = sorted({int(row["seed"]) for row in rows})
-    seasons = 1 + max((int(row["season"]) for row in rows), default=-1)
-    curves = {column: np.full((len(seeds), seasons), np.nan) for column in COLUMNS}
-    for row in rows:
-        seed, season = seeds.index(int(row["seed"])), int(row["season"])
-        for column in COLUMNS:
-            curves[column][seed, season] = float(row[column])
-    return curves
+    """``{column: [seeds, seasons]}`` of ``run_dir/metrics.csv`` for COLUMNS
+    (``jaxvis.training.curves.read_curves``)."""
+    return curves_of_run(run_dir, COLUMNS)[1]
 
 
 def default_label(config: RunConfig) -> str:

@@ -7,6 +7,7 @@ each writer emits one row or scalar per seed. Nothing here is called inside jit.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import math
 import os
@@ -159,72 +160,127 @@ class TensorBoardWriter:
         self._writers.clear()
 
 
-def format_progress(
-    season: int,
-    seasons: int,
-    env_steps: int,
-    steps_per_s: float,
-    scores: Mapping[str, Sequence[float]],
-) -> str:
-    """``'season 3/35 | 6,144 steps | 412 steps/s | score 0.10 0.35 | val 0.20 0.40'``."""
-    parts = [f"season {season}/{seasons}", f"{env_steps:,} steps", f"{steps_per_s:,.0f} steps/s"]
-    for name, values in scores.items():
-        cells = " ".join("nan" if not math.isfinite(v) else f"{v:.2f}" for v in map(float, values))
-        parts.append(f"{name} {cells}")
-    return " | ".join(parts)
+def format_duration(seconds: float | None) -> str:
+    """``'1:02:03'`` (h:mm:ss), ``'2:07'`` (m:ss) or ``'--'`` when unknown."""
+    if seconds is None or not math.isfinite(seconds):
+        return "--"
+    minutes, secs = divmod(int(round(max(seconds, 0.0))), 60)
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours}:{minutes:02d}:{secs:02d}" if hours else f"{minutes}:{secs:02d}"
 
 
-class ConsoleProgress:
-    """A compact progress line: redrawn in place (``\\r``) on a terminal, at most every
-    ``redraw_s``; otherwise (logs, pipes) a plain line every ``interval_s`` seconds.
+def _score(value: float) -> str:
+    return "nan" if not math.isfinite(value) else f"{value:.2f}"
 
-    Steps/s counts env steps (all seeds and envs) since the first :meth:`update`.
+
+@dataclasses.dataclass
+class RunProgress:
+    """The run's progress for a person: a live line during each season and one line per
+    finished season, kept in the scrollback.
+
+    On a terminal the live line is drawn by ``rich`` and redrawn in place; in logs and pipes
+    it is a plain line every ``interval_s`` seconds. Both give the season, its env steps
+    (all seeds and envs) and steps/s, the episodes finished in the season and their mean score
+    (over all seeds), the last validation score, and the run's ETA.
+
+    The ETA comes from the measured wall time of whole seasons (collection, update and
+    validation; the mean of the last three finished in this process), prorated for the
+    running season. Before the first season has finished it extrapolates the collection rate
+    alone, so it is low by the update and validation time until then.
+
+    Attributes:
+        seasons: the run's total seasons.
+        season_steps: env steps of one season over all seeds and envs.
+        stream: where to write (stdout by default).
+        interval_s: seconds between plain lines (not on a terminal).
+        clock: seconds, monotonic (injected by tests).
     """
 
-    def __init__(
-        self,
-        seasons: int,
-        stream: TextIO | None = None,
-        interval_s: float = 30.0,
-        redraw_s: float = 0.2,
-        clock: Callable[[], float] = time.monotonic,
-    ) -> None:
-        self.seasons = seasons
-        self.stream = sys.stdout if stream is None else stream
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.interval_s = redraw_s if self.tty else interval_s
-        self._clock = clock
-        self._start: tuple[float, int] | None = None
-        self._last_shown = -math.inf
-        self._width = 0
+    seasons: int
+    season_steps: int
+    stream: TextIO = dataclasses.field(default_factory=lambda: sys.stdout)
+    interval_s: float = 30.0
+    clock: Callable[[], float] = time.monotonic
 
-    def update(
-        self,
-        season: int,
-        env_steps: int,
-        scores: Mapping[str, Sequence[float]] | None = None,
-        force: bool = False,
-    ) -> None:
-        """Shows the line if ``force`` or the interval has passed since the last one."""
-        now = self._clock()
-        if self._start is None:
-            self._start = (now, env_steps)
-        if not force and now - self._last_shown < self.interval_s:
+    def __post_init__(self) -> None:
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.season = 0
+        self.val = math.nan
+        self._season_start = self.clock()
+        self._season_times: list[float] = []
+        self._last_shown = -math.inf
+        self._live = None
+        if self.tty:
+            from rich.console import Console
+            from rich.live import Live
+
+            console = Console(file=self.stream, highlight=False)
+            self._live = Live("", console=console, refresh_per_second=4, transient=True)
+            self._live.start()
+
+    def start_season(self, season: int) -> None:
+        """Season ``season`` (0-based) starts now."""
+        self.season, self._season_start = season, self.clock()
+        self._last_shown = -math.inf
+        self.update(0, 0, math.nan)
+
+    def eta_seconds(self, steps_done: int) -> float | None:
+        """Seconds left in the run with ``steps_done`` of the running season's env steps."""
+        after = self.seasons - self.season - 1
+        elapsed = self.clock() - self._season_start
+        if self._season_times:
+            per_season = float(np.mean(self._season_times[-3:]))
+            return after * per_season + max(per_season - elapsed, 0.0)
+        if steps_done <= 0 or elapsed <= 0:
+            return None
+        per_season = self.season_steps * elapsed / steps_done
+        return after * per_season + per_season - elapsed
+
+    def update(self, steps_done: int, episodes: int, score: float) -> None:
+        """During a season: ``steps_done`` env steps of it, ``episodes`` finished with mean
+        ``score``; shown when the interval has passed (every call feeds the live line)."""
+        now = self.clock()
+        if not self.tty and now - self._last_shown < self.interval_s:
             return
         self._last_shown = now
-        start_time, start_steps = self._start
-        rate = (env_steps - start_steps) / max(now - start_time, 1e-9)
-        line = format_progress(season, self.seasons, env_steps, rate, scores or {})
-        if self.tty:
-            # Pad with spaces so a shorter line fully covers the previous one.
-            self.stream.write("\r" + line.ljust(self._width))
-            self._width = len(line)
+        elapsed = max(now - self._season_start, 1e-9)
+        parts = [
+            f"season {self.season + 1}/{self.seasons}",
+            f"{steps_done:,}/{self.season_steps:,} steps",
+            f"{steps_done / elapsed:,.1f} steps/s",
+            f"{episodes} episodes, score {_score(score)}",
+            f"last val {_score(self.val)}",
+            f"ETA {format_duration(self.eta_seconds(steps_done))}",
+        ]
+        self._show(" | ".join(parts))
+
+    def finish_season(self, score: float, val: float, episodes: int) -> None:
+        """The running season has finished (update and validation included): one line for
+        the scrollback with its wall time, mean training and validation scores."""
+        self._season_times.append(self.clock() - self._season_start)
+        self.val = val
+        self.season += 1
+        eta = (self.seasons - self.season) * float(np.mean(self._season_times[-3:]))
+        line = (
+            f"season {self.season}/{self.seasons} done in "
+            f"{format_duration(self._season_times[-1])} | {episodes} episodes, score "
+            f"{_score(score)} | val {_score(val)} | ETA {format_duration(eta)}"
+        )
+        if self._live is not None:
+            self._live.console.print(line)
         else:
             self.stream.write(line + "\n")
-        self.stream.flush()
+            self.stream.flush()
+
+    def _show(self, line: str) -> None:
+        if self._live is not None:
+            self._live.update(line)
+        else:
+            self.stream.write(line + "\n")
+            self.stream.flush()
 
     def close(self) -> None:
-        """Ends the in-place line on a terminal."""
-        if self.tty and self._width:
-            self.stream.write("\n")
-            self.stream.flush()
+        """Removes the live line on a terminal."""
+        if self._live is not None:
+            self._live.stop()
+            self._live = None

@@ -2,15 +2,16 @@
 
 import csv
 import io
+import math
 
 import numpy as np
 import pytest
 
 from jaxvis.logging import (
-    ConsoleProgress,
     MetricsCSV,
+    RunProgress,
     TensorBoardWriter,
-    format_progress,
+    format_duration,
     per_seed_rows,
 )
 
@@ -171,9 +172,10 @@ def read_event_scalars(path) -> dict[str, list[tuple[int, float]]]:
     return scalars
 
 
-def test_format_progress():
-    line = format_progress(3, 35, 6144, 412.4, {"score": [0.1, 0.35], "val": [float("nan")]})
-    assert line == "season 3/35 | 6,144 steps | 412 steps/s | score 0.10 0.35 | val nan"
+def test_format_duration():
+    assert [format_duration(x) for x in (None, math.inf, 5.4, 127, 3723)] == [
+        "--", "--", "0:05", "2:07", "1:02:03",
+    ]  # fmt: skip
 
 
 class FakeClock:
@@ -184,20 +186,32 @@ class FakeClock:
         return self.now
 
 
-def test_progress_on_a_pipe_prints_plain_lines_every_interval():
+def test_progress_on_a_pipe_shows_eta_running_score_and_a_line_per_season():
+    """Plain lines every interval with the ETA and the season's running score; the ETA is
+    extrapolated from the collection rate until a whole season (update and validation
+    included) has been timed, then from that."""
     stream, clock = io.StringIO(), FakeClock()
-    progress = ConsoleProgress(35, stream=stream, interval_s=10.0, clock=clock)
-    progress.update(1, 0)  # first call always shows (rate 0)
+    progress = RunProgress(3, 1000, stream=stream, interval_s=10.0, clock=clock)
+    progress.start_season(0)  # shown at once: no rate yet
     clock.now = 105.0
-    progress.update(1, 500)  # 5 s < 10 s: throttled
+    progress.update(300, 4, 0.5)  # 5 s < 10 s: throttled
     clock.now = 110.0
-    progress.update(1, 1000, {"score": [0.5]})  # 1000 steps in 10 s
-    progress.update(2, 1024, force=True)  # season ends: always shown
+    progress.update(500, 6, 0.5)  # 50 steps/s: 10 s left in this season, 20 s per later one
+    clock.now = 130.0  # collection ended at 120 s; the update and validation took 10 s more
+    progress.finish_season(0.5, 0.25, 10)
+    progress.start_season(1)
+    clock.now = 140.0
+    progress.update(500, 3, 1.0)  # seasons take 30 s: 20 s left in this one, 30 in the last
     progress.close()
     assert stream.getvalue().splitlines() == [
-        "season 1/35 | 0 steps | 0 steps/s",
-        "season 1/35 | 1,000 steps | 100 steps/s | score 0.50",
-        "season 2/35 | 1,024 steps | 102 steps/s",
+        "season 1/3 | 0/1,000 steps | 0.0 steps/s | 0 episodes, score nan | last val nan | ETA --",
+        "season 1/3 | 500/1,000 steps | 50.0 steps/s | 6 episodes, score 0.50 | last val nan | "
+        "ETA 0:50",
+        "season 1/3 done in 0:30 | 10 episodes, score 0.50 | val 0.25 | ETA 1:00",
+        "season 2/3 | 0/1,000 steps | 0.0 steps/s | 0 episodes, score nan | last val 0.25 | "
+        "ETA 1:00",
+        "season 2/3 | 500/1,000 steps | 50.0 steps/s | 3 episodes, score 1.00 | last val 0.25 | "
+        "ETA 0:50",
     ]
 
 
@@ -206,14 +220,11 @@ class FakeTTY(io.StringIO):
         return True
 
 
-def test_progress_on_a_tty_redraws_one_line_in_place():
-    stream, clock = FakeTTY(), FakeClock()
-    progress = ConsoleProgress(5, stream=stream, clock=clock)
-    progress.update(1, 0, {"score": [0.25, 0.5]})
-    clock.now = 101.0
-    progress.update(2, 200)
+def test_progress_on_a_terminal_keeps_the_season_lines():
+    stream = FakeTTY()
+    progress = RunProgress(2, 100, stream=stream)
+    progress.start_season(0)
+    progress.update(50, 2, 0.5)
+    progress.finish_season(0.5, 1.0, 2)
     progress.close()
-    first = "season 1/5 | 0 steps | 0 steps/s | score 0.25 0.50"
-    second = "season 2/5 | 200 steps | 200 steps/s"
-    # The shorter second line is padded to wipe the first; close ends the line.
-    assert stream.getvalue() == "\r" + first + "\r" + second.ljust(len(first)) + "\n"
+    assert "season 1/2 done in" in stream.getvalue()

@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import gymnasium as gym
-import pybullet
-import pybullet_data
-from pybullet_utils.bullet_client import BulletClient
+
+from jaxvis.envs.quiet import quiet
+
+# pybullet prints "pybullet build time: ..." from C on its first import in a process (quiet.py).
+with quiet():
+    import pybullet
+    import pybullet_data
+    from pybullet_utils.bullet_client import BulletClient
 
 DATA_PATH = pybullet_data.getDataPath()
 
@@ -18,7 +23,8 @@ class BulletEnv(gym.Env):
     """
 
     def __init__(self) -> None:
-        self._p: BulletClient | None = BulletClient(connection_mode=pybullet.DIRECT)
+        with quiet():  # connect prints "argv[0]=" from C
+            self._p: BulletClient | None = BulletClient(connection_mode=pybullet.DIRECT)
 
     @property
     def client(self) -> BulletClient:

@@ -20,11 +20,11 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import pybullet
 from gymnasium import spaces
 from gymnasium.wrappers import TimeLimit
 
-from jaxvis.envs.bullet import DATA_PATH, BulletEnv
+# pybullet comes through bullet.py, which silences the C start-up line its import prints.
+from jaxvis.envs.bullet import DATA_PATH, BulletEnv, pybullet
 from jaxvis.envs.wrappers import DropAlpha, ResizeObservation
 
 TIME_STEP = 0.01  # s per physics sub-step

@@ -14,7 +14,9 @@ Backends (``make_vector_env(..., backend=...)``):
 - ``"gymnasium"``: gymnasium's ``AsyncVectorEnv`` (one process per env, lockstep), or
   ``SyncVectorEnv`` with ``workers=1``; the baseline in ``benchmarks/env_throughput.py``.
 
-Workers start with ``spawn`` (never fork after JAX is imported).
+Workers start with ``spawn`` (never fork after JAX is imported). A worker that dies (SIGKILL, a
+segfault in PyBullet, the OOM killer) is noticed by whatever is waiting on it, through its
+process sentinel, and raised as ``EnvWorkerDied``.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import contextlib
 import functools
 import multiprocessing as mp
 import signal
+import time
 import traceback
 from collections.abc import Callable, Sequence
 from multiprocessing.connection import Connection, wait
@@ -33,8 +36,56 @@ import numpy as np
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv, VectorEnv
 from gymnasium.vector.utils import batch_space, concatenate, create_empty_array
 
+__all__ = [
+    "BACKENDS",
+    "EnvPool",
+    "EnvWorkerDied",
+    "flatten_seeds",
+    "make_env",
+    "make_vector_env",
+    "next_observations",
+    "unflatten_seeds",
+]
+
 BACKENDS = ("pool", "gymnasium")
 EnvFn = Callable[[], gym.Env]
+
+
+class EnvWorkerDied(RuntimeError):
+    """An ``EnvPool`` worker process exited while the pool was using it.
+
+    Attributes:
+        worker: the worker's index in the pool.
+        pid: its process id.
+        exitcode: ``Process.exitcode`` (``-N`` if killed by signal N; None if unknown).
+        env_ids: the sub-env ids it ran.
+
+    The pool is unusable afterwards; ``close()`` it (which does not hang or raise).
+    """
+
+    def __init__(self, worker: int, pid: int | None, exitcode: int | None, env_ids: Sequence[int]):
+        self.worker, self.pid, self.exitcode = worker, pid, exitcode
+        self.env_ids = [int(i) for i in env_ids]
+        super().__init__(
+            f"env worker {worker} (pid {pid}) died ({_describe_exitcode(exitcode)}); "
+            f"it ran sub-envs {self.env_ids}"
+        )
+
+    def __reduce__(self):
+        return type(self), (self.worker, self.pid, self.exitcode, self.env_ids)
+
+
+def _describe_exitcode(exitcode: int | None) -> str:
+    """``"killed by signal 9, SIGKILL"``, ``"exit code 1"`` or ``"exit code unknown"``."""
+    if exitcode is None:
+        return "exit code unknown"
+    if exitcode < 0:
+        try:
+            name = signal.Signals(-exitcode).name
+        except ValueError:
+            return f"killed by signal {-exitcode}"
+        return f"killed by signal {-exitcode}, {name}"
+    return f"exit code {exitcode}"
 
 
 def make_env(env_id: str, env_kwargs: dict | None = None, wrappers: Sequence = ()) -> gym.Env:
@@ -205,9 +256,13 @@ class EnvPool(VectorEnv):
 
     ``recv`` returns every result that is ready (at least ``min_results``), each row tagged by
     its sub-env id in ``env_ids``; each env has at most one command in flight. An exception in
-    a sub-env is raised here as a ``RuntimeError`` with the worker's traceback; the pool is
-    then in an undefined state and should be closed.
+    a sub-env is raised here as a ``RuntimeError`` with the worker's traceback; a worker
+    process that dies is raised as ``EnvWorkerDied`` by the ``send``/``recv``/``step``/
+    ``reset`` that meets it (waits include the processes' sentinels, so this is immediate).
+    Either way the pool is then in an undefined state and should be closed.
     """
+
+    CLOSE_TIMEOUT_S = 10.0  # for the workers to finish their command and close their envs
 
     def __init__(self, env_fns: Sequence[EnvFn], workers: int, context: str = "spawn") -> None:
         if workers < 1:
@@ -225,13 +280,20 @@ class EnvPool(VectorEnv):
             child.close()
             self._conns.append(parent)
             self._procs.append(proc)
+        self._sentinels = {proc.sentinel: w for w, proc in enumerate(self._procs)}
+        self._conn_worker = {conn: w for w, conn in enumerate(self._conns)}
+        self._wait_list = [*self._conns, *self._sentinels]
         self._in_flight = np.zeros(self.num_envs, bool)
         self._closed = False
-        self._init_spaces()
+        try:
+            self._init_spaces()
+        except BaseException:
+            self.close_extras()
+            raise
 
     def _init_spaces(self) -> None:
         self._send_one("space", 0, None)
-        _, (obs_space, action_space, metadata) = self._recv_one()
+        (obs_space, action_space, metadata) = self._collect(1)[0]
         self.single_observation_space, self.single_action_space = obs_space, action_space
         self.observation_space = batch_space(obs_space, self.num_envs)
         self.action_space = batch_space(action_space, self.num_envs)
@@ -241,15 +303,29 @@ class EnvPool(VectorEnv):
         if self._in_flight[i]:
             raise RuntimeError(f"sub-env {i} already has a command in flight")
         self._in_flight[i] = True
-        self._conns[i % self.num_workers].send((command, i, data))
+        w = i % self.num_workers
+        try:
+            self._conns[w].send((command, i, data))
+        except (BrokenPipeError, ConnectionResetError, EOFError) as error:
+            raise self._worker_died(w) from error
 
-    def _recv_one(self, conn: Connection | None = None) -> tuple[int, tuple]:
-        conn = conn or self._conns[0]
-        status, i, payload = conn.recv()
+    def _recv_one(self, w: int) -> tuple[int, tuple]:
+        try:
+            status, i, payload = self._conns[w].recv()
+        except (EOFError, BrokenPipeError, ConnectionResetError) as error:
+            raise self._worker_died(w) from error
         self._in_flight[i] = False
         if status == "error":
             raise RuntimeError(f"sub-env {i} failed in its worker:\n{payload}")
         return i, payload
+
+    def _worker_env_ids(self, w: int) -> list[int]:
+        return list(range(w, self.num_envs, self.num_workers))
+
+    def _worker_died(self, w: int) -> EnvWorkerDied:
+        proc = self._procs[w]
+        proc.join(timeout=1.0)  # its sentinel or pipe can be ready a moment before it is reaped
+        return EnvWorkerDied(w, proc.pid, proc.exitcode, self._worker_env_ids(w))
 
     # -- ready-first ---------------------------------------------------------------------
 
@@ -285,11 +361,24 @@ class EnvPool(VectorEnv):
         """Results by sub-env id: at least ``min_results``, plus whatever else is ready."""
         results: dict[int, tuple] = {}
         while len(results) < min_results:
-            for conn in wait(self._conns):
-                while conn.poll():
-                    i, payload = self._recv_one(conn)
+            # The sentinels make ``wait`` return as soon as a worker exits, so a dead worker is
+            # raised at once rather than waited on forever (and at no cost per step).
+            ready = wait(self._wait_list)
+            for obj in ready:
+                if isinstance(obj, int):  # a sentinel: that worker exited
+                    raise self._worker_died(self._sentinels[obj])
+            for conn in ready:
+                w = self._conn_worker[conn]
+                while self._poll(w):
+                    i, payload = self._recv_one(w)
                     results[i] = payload
         return results
+
+    def _poll(self, w: int) -> bool:
+        try:
+            return self._conns[w].poll()
+        except (EOFError, BrokenPipeError, ConnectionResetError) as error:
+            raise self._worker_died(w) from error
 
     def _batch(self, results: dict[int, tuple]) -> tuple:
         env_ids = np.fromiter(results, np.int64, len(results))
@@ -316,15 +405,34 @@ class EnvPool(VectorEnv):
         return self._batch(dict(sorted(self._collect(self.num_envs).items())))
 
     def close_extras(self, **kwargs) -> None:
+        """Asks every worker to close its envs and waits ``CLOSE_TIMEOUT_S`` for them all,
+        discarding results still in flight (so no worker blocks on a full pipe); kills what is
+        left (workers ignore SIGTERM). Never raises or hangs on a dead worker."""
         if self._closed:
             return
         self._closed = True
         for conn in self._conns:
-            with contextlib.suppress(BrokenPipeError, OSError):  # the worker may be gone
+            with contextlib.suppress(OSError, EOFError):  # the worker may be gone
                 conn.send(("close", -1, None))
+        deadline = time.monotonic() + self.CLOSE_TIMEOUT_S
+        open_conns = set(self._conns)
+        while any(proc.is_alive() for proc in self._procs):
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            alive = [p.sentinel for p in self._procs if p.exitcode is None]
+            for obj in wait([*open_conns, *alive], timeout=min(remaining, 1.0)):
+                if obj in open_conns:
+                    try:
+                        obj.recv()  # a result nobody will read
+                    except Exception:  # noqa: BLE001  (EOF from a closed or dead worker, ...)
+                        open_conns.discard(obj)
         for proc in self._procs:
-            proc.join(timeout=10)
             if proc.is_alive():
-                proc.terminate()
+                with contextlib.suppress(OSError):
+                    proc.kill()
+            proc.join(timeout=1.0)
         for conn in self._conns:
-            conn.close()
+            with contextlib.suppress(OSError):
+                conn.close()
+        self._in_flight[:] = False

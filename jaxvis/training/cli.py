@@ -20,16 +20,19 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from jaxvis.envs import ENV_IDS
+from jaxvis.envs.quiet import VERBOSE_ENV
 from jaxvis.networks.factory import ARCHS, ATTENTIONS
 from jaxvis.training.config import (
     ALGOS,
     CONFIG_FILENAME,
     ENV_ALIASES,
     HER_MODES,
+    MAX_AUTO_ENVS_PER_SEED,
     PRESETS,
     UPDATE_LOOPS,
     RunConfig,
     apply_overrides,
+    auto_envs_per_seed,
     build_run_config,
     config_to_dict,
     read_config,
@@ -95,7 +98,13 @@ def _add_model_options(parser: argparse.ArgumentParser) -> None:
 def _add_run_options(parser: argparse.ArgumentParser) -> None:
     add = parser.add_argument
     add("--seeds", type=int, metavar="S", help="seeds in this process (default 1)")
-    add("--envs-per-seed", type=int, metavar="E", help="training envs per seed (default 1)")
+    add(
+        "--envs-per-seed",
+        type=_envs_per_seed,
+        metavar="E|auto",
+        help="training envs per seed; a season's steps are split over them (default auto: two "
+        f"per CPU core over the seeds, at most {MAX_AUTO_ENVS_PER_SEED}, dividing the season)",
+    )
     add("--workers", type=int, metavar="W", help="env worker processes (default: one per env)")
     add("--seasons", type=int, metavar="N", help="seasons to train (default 35)")
     add("--season-steps", type=int, metavar="N", help="env steps per seed per season (1024)")
@@ -106,6 +115,16 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
     add("--seed", type=int, help="base seed (default 0)")
     add("--out", metavar="DIR", help="new run directory (default runs/<algo>-<her>-<time>)")
     add("--resume", metavar="DIR", help="continue the run in DIR from its latest checkpoint")
+    add("--verbose", action="store_true", help="show PyBullet's start-up lines")
+
+
+def _envs_per_seed(text: str) -> int | str:
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an int or 'auto'") from None
 
 
 def make_parser(prog: str = "run.py") -> argparse.ArgumentParser:
@@ -135,6 +154,17 @@ def check_out_dir(out: Path) -> None:
         raise CliError(
             f"--out {str(out)!r} is not writable ({str(ancestor)!r} is not a writable dir)"
         )
+
+
+def with_auto_envs(config: RunConfig, options: Mapping[str, Any]) -> RunConfig:
+    """``config`` with ``--envs-per-seed auto``'s count unless a config file or ``--set``
+    gave ``envs_per_seed``; prints the choice."""
+    if "envs_per_seed" in requested_overrides(options):
+        return config
+    envs = auto_envs_per_seed(config.seeds, config.season_steps)
+    print(f"--envs-per-seed auto: {envs} envs per seed ({os.cpu_count()} CPUs, "
+          f"{config.seeds} seeds)")  # fmt: skip
+    return apply_overrides(config, {"envs_per_seed": envs})
 
 
 def default_out_dir(config: RunConfig, now: float | None = None) -> Path:
@@ -174,9 +204,14 @@ def resume_config(saved: RunConfig, options: Mapping[str, Any]) -> RunConfig:
 
 
 def _resolve(args: argparse.Namespace) -> tuple[RunConfig, CliPaths]:
-    options = vars(args)
+    if args.verbose:
+        os.environ[VERBOSE_ENV] = "1"  # env worker processes inherit it
+    auto = args.envs_per_seed in (None, "auto")
+    options = {**vars(args), "envs_per_seed": None} if auto else vars(args)
     if args.resume is None:
         config = build_run_config(options)
+        if auto:
+            config = with_auto_envs(config, options)
         out = Path(args.out) if args.out is not None else default_out_dir(config)
         check_out_dir(out)
         return config, CliPaths(out=out, resume=False)

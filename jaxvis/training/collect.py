@@ -145,8 +145,9 @@ class Collector:
         need). Returns exactly :meth:`collect`'s rows and stats (module docstring).
 
         Args:
-            on_recv: called with the env steps done so far after every batch of results
-                (progress, and a place to raise on a stop signal).
+            on_recv: called with the env steps done so far, the episodes finished so far and
+                their summed return after every batch of results (progress, and a place to
+                raise on a stop signal).
         """
         streams = _ReadyFirstStreams(self.env, steps, self.goals)
         self.env.send_reset(seed=seed)
@@ -159,7 +160,7 @@ class Collector:
                 streams.action[ready] = actions[ready]
                 self.env.send(self.env_action(actions[ready]), ready)
             if on_recv is not None:
-                on_recv(int(streams.count.sum()))
+                on_recv(int(streams.count.sum()), streams.episodes, streams.return_sum)
         rows, ended = streams.rows(self.num_seeds)
         return rows, episode_stats(rows.reward, ended)
 
@@ -205,6 +206,8 @@ class _ReadyFirstStreams:
         self.record_next = np.zeros_like(self.record_obs)
         self.record_action = np.zeros((n, steps, *self.action.shape[1:]), np.float32)
         self.flags = np.zeros((4, n, steps), np.float32)  # reward, terminated, truncated, ended
+        self.running = np.zeros(n)  # return of each env's running episode
+        self.episodes, self.return_sum = 0, 0.0  # finished episodes (progress only)
 
     def _paired(self, obs: np.ndarray, i: int) -> np.ndarray:
         return np.stack([obs, self.goal[i]]) if self.goals else obs
@@ -228,11 +231,20 @@ class _ReadyFirstStreams:
                 ended = terminated[k] or truncated[k]
                 self.flags[:, i, t] = (reward[k], terminated[k], truncated[k] or cut, ended)
                 self.count[i] += 1
+                self._book_return(i, reward[k], ended)
                 if not ended:
                     self.obs[i] = obs[k]
                     continue
             self.obs[i] = self.goal[i] = obs[k]  # a new episode starts: its goal
         return np.array([i for i in env_ids if self.count[i] < self.steps], np.int64)
+
+    def _book_return(self, i: int, reward: float, ended: bool) -> None:
+        """Env ``i``'s running return, and the finished episodes' count and summed return."""
+        self.running[i] += reward
+        if ended:
+            self.episodes += 1
+            self.return_sum += self.running[i]
+            self.running[i] = 0.0
 
     def rows(self, num_seeds: int) -> tuple[Transition, np.ndarray]:
         """``Transition [S, T, E, ...]`` and the env's own episode ends ``[S, T, E]``."""

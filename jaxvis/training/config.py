@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import tomllib
 import types
 import typing
@@ -167,6 +168,26 @@ class RunConfig:
         """The ``HERConfig`` fields this config sets (``replay.her.parse_her``)."""
         return {"threshold": self.her_threshold, "threshold_scale": self.her_threshold_scale,
                 "k": self.her_k}  # fmt: skip
+
+
+# The most envs per seed `auto` picks: beyond it a season's episodes get short per env.
+MAX_AUTO_ENVS_PER_SEED = 8
+
+
+def auto_envs_per_seed(seeds: int, season_steps: int, cpus: int | None = None) -> int:
+    """The training envs per seed that ``--envs-per-seed auto`` picks for ``cpus`` cores.
+
+    Two sub-envs per core over all seeds, ``ceil(2 cpus / seeds)``, at most
+    ``MAX_AUTO_ENVS_PER_SEED``, lowered to the largest count that divides ``season_steps``
+    (each env makes ``season_steps / E`` steps a season). Stepped ready-first, a core then
+    steps one env while the other's result travels: on Kuka, whose step times vary 25-fold,
+    4 sub-envs on 2 cores nearly double the steps/s of 1 (``benchmarks/README.md``). On 2
+    cores: 4 for 1 seed, 2 for 2, 1 for 5; on 16 cores: 8 for 1 or 2 seeds, 4 for 5 (7 does
+    not divide 1024).
+    """
+    cpus = cpus if cpus is not None else os.cpu_count() or 1
+    target = min(max(1, -(-2 * cpus // seeds)), MAX_AUTO_ENVS_PER_SEED)
+    return max(e for e in range(1, target + 1) if season_steps % e == 0)
 
 
 def default_agent(algo: str, preset: str = "code") -> AgentConfig:

@@ -13,6 +13,7 @@ import dataclasses
 import functools
 import math
 import signal
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -25,12 +26,13 @@ import numpy as np
 from jaxvis.agents import make_ipg, make_ppo, make_sac
 from jaxvis.checkpoint import Checkpointer
 from jaxvis.envs.spaces import adapter_wrappers
-from jaxvis.envs.vector import make_vector_env
+from jaxvis.envs.vector import EnvWorkerDied, make_vector_env
 from jaxvis.envs.wrappers import FrameStack
-from jaxvis.logging import ConsoleProgress, MetricsCSV, TensorBoardWriter
+from jaxvis.logging import MetricsCSV, RunProgress, TensorBoardWriter
 from jaxvis.replay.her import HERConfig, parse_her, success_init
 from jaxvis.training.collect import Collector, EpisodeStats, act_per_env
 from jaxvis.training.config import RunConfig
+from jaxvis.training.curves import write_curves
 from jaxvis.training.evaluation import deterministic_act, evaluate
 from jaxvis.training.learners import LEARNERS, LearnerState, TrainingDiverged
 from jaxvis.training.seeds import over_seeds
@@ -164,7 +166,7 @@ class Trainer:
         self.counters = meta["counters"]
         return state
 
-    def run(self, state: LearnerState, progress: ConsoleProgress) -> LearnerState:
+    def run(self, state: LearnerState, progress: RunProgress) -> LearnerState:
         """Seasons from ``counters['season']`` to ``config.seasons``; checkpoints as it goes."""
         csv = MetricsCSV(
             self.run_dir / "metrics.csv", metric_columns(self.config.algo, self.config.her)
@@ -180,7 +182,8 @@ class Trainer:
                 if self._checkpoint_due():
                     self.save(state)
                     saved = self.counters["season"]
-        except Interrupted:
+        except (Interrupted, EnvWorkerDied):
+            # ``state`` is the last finished season's (a season returns its state at its end).
             if saved < self.counters["season"]:
                 self.save(state)
             raise
@@ -198,13 +201,14 @@ class Trainer:
         self.checkpoints.save(self.counters["season"], state, {"counters": self.counters})
         self.checkpoints.wait()
 
-    def season(self, state: LearnerState, progress: ConsoleProgress):
+    def season(self, state: LearnerState, progress: RunProgress):
         """One season; returns the new state and the per-seed metrics row ``{name: [S]}``."""
         cfg, counters = self.config, self.counters
         season, start = counters["season"], time.perf_counter()
         self.update_seconds = 0.0  # the learners block on their metrics, so this is compute
         steps = cfg.season_steps // cfg.envs_per_seed
         seed = cfg.seed + season * self.env.num_envs
+        progress.start_season(season)
         if self.ready_first:
             hook = functools.partial(self._on_recv, progress)
             rows, stats = self.collector.collect_ready_first(
@@ -225,31 +229,28 @@ class Trainer:
             self.eval_env, self.eval_act, state.agent, cfg.seeds, cfg.eval_episodes, val_seed, goals
         )
         row = self._book(stats, losses, val, val_len, steps, train_time, start)
-        progress.update(
-            season + 1,
-            int(np.sum(counters["env_steps"])),
-            {"score": row["season_score"], "val": val},
-            force=True,
-        )
+        episodes = int(np.sum(stats.count()))
+        progress.finish_season(_mean_return(stats), float(np.mean(val)), episodes)
         return state, row
 
     def _on_step(
-        self, holder: dict, progress: ConsoleProgress, rows: list[Transition], stats: EpisodeStats
+        self, holder: dict, progress: RunProgress, rows: list[Transition], stats: EpisodeStats
     ) -> Any:
         if getattr(self.learner, "updates_during_season", False):
             self.counters["episodes_now"] = list(np.add(self.counters["episodes"], stats.count()))
             update_start = time.perf_counter()
             holder["state"] = self.learner.on_step(holder["state"], rows, self.counters)
             self.update_seconds += time.perf_counter() - update_start
-        self._on_recv(progress, len(rows) * self.env.num_envs)
+        returns = [r for seed_returns in stats.returns for r in seed_returns]
+        self._on_recv(progress, len(rows) * self.env.num_envs, len(returns), sum(returns))
         return holder["state"].agent
 
-    def _on_recv(self, progress: ConsoleProgress, done: int) -> None:
-        """After env results came back (``done`` env steps this season, all envs)."""
+    def _on_recv(self, progress: RunProgress, done: int, episodes: int, return_sum: float) -> None:
+        """After env results came back: ``done`` env steps this season (all envs), and the
+        ``episodes`` finished so far with their summed return."""
         if self.stop_signal is not None:
             raise Interrupted(self.stop_signal)
-        steps = int(np.sum(self.counters["env_steps"])) + done
-        progress.update(self.counters["season"] + 1, steps, {})
+        progress.update(done, episodes, return_sum / episodes if episodes else math.nan)
 
     def _book(self, stats, losses, val, val_len, steps, train_time, start) -> dict[str, Any]:
         """Updates the counters and returns the season's metric row ``{name: [S]}``."""
@@ -346,8 +347,9 @@ def install_signal_handlers(trainer: Trainer) -> None:
     signal.signal(signal.SIGTERM, request_stop)
 
 
-def summary(run_dir: Path, config: RunConfig) -> str:
-    """The final console summary: last season's scores per seed and their mean."""
+def summary(run_dir: Path, config: RunConfig, curves: Path | None = None) -> str:
+    """The final console summary: last season's scores per seed and their mean, and where
+    the metrics (and the ``curves`` figure, if one was drawn) are."""
     import csv
 
     with open(run_dir / "metrics.csv", newline="") as handle:
@@ -361,7 +363,14 @@ def summary(run_dir: Path, config: RunConfig) -> str:
         f"(her {config.her}) on {config.env}: season score {_mean_text(score)} "
         f"(per seed {np.round(score, 3).tolist()}), validation {np.mean(val):.3f} "
         f"(per seed {np.round(val, 3).tolist()}); metrics in {run_dir / 'metrics.csv'}"
+        + (f", curves in {curves}" if curves is not None else "")
     )
+
+
+def _mean_return(stats: EpisodeStats) -> float:
+    """The mean return of a season's finished episodes over all seeds (NaN if none)."""
+    returns = [r for seed_returns in stats.returns for r in seed_returns]
+    return float(np.mean(returns)) if returns else math.nan
 
 
 def _mean_text(values: np.ndarray) -> str:
@@ -370,33 +379,71 @@ def _mean_text(values: np.ndarray) -> str:
     return f"{finite.mean():.3f}" if finite.size else "nan (no episode finished)"
 
 
-def run_training(config: RunConfig, run_dir: Path, resume: bool) -> int:
-    """Trains (or resumes) the run in ``run_dir``; returns the process exit status:
-    0 done, 1 diverged, 128 + signal number when SIGINT/SIGTERM stopped it (after a save)."""
+def stop_message(signum: int, season: int, run_dir: Path) -> str:
+    """What a stop by ``signum`` during the season after ``season`` finished ones left."""
+    if season == 0:
+        return (
+            f"stopped by signal {signum} during season 1, before any season finished: nothing "
+            f"was saved, and --resume {run_dir} starts the run from scratch"
+        )
+    return (
+        f"stopped by signal {signum} during season {season + 1}; season {season} (the last "
+        f"finished) is saved; continue with: python experiments/run.py --resume {run_dir}"
+    )
+
+
+def prepare_run_dir(config: RunConfig, run_dir: Path, resume: bool) -> None:
+    """Writes a new run's ``config.json`` (creating the directory), then writes and removes
+    a small probe file, so an unwritable directory, a file in the way or a full disk shows
+    before any env starts.
+
+    Raises:
+        OSError: from the file system.
+    """
     from jaxvis.training.config import write_config
 
     if not resume:
         write_config(config, run_dir)
+    probe = run_dir / ".jaxvis-write-test"
+    probe.write_bytes(bytes(4096))
+    probe.unlink()
+
+
+def run_training(config: RunConfig, run_dir: Path, resume: bool) -> int:
+    """Trains (or resumes) the run in ``run_dir``; returns the process exit status:
+    0 done, 1 diverged or an env worker died, 2 the run directory cannot be written,
+    128 + signal number when SIGINT/SIGTERM stopped it. Every stop keeps the last finished
+    season's checkpoint, so ``--resume`` continues with the rows an uninterrupted run gives."""
+    try:
+        prepare_run_dir(config, run_dir, resume)
+    except OSError as error:
+        print(f"run.py: error: cannot write the run directory {str(run_dir)!r}: {error}",
+              file=sys.stderr)  # fmt: skip
+        return 2
     trainer = Trainer(config, run_dir)
     install_signal_handlers(trainer)
-    progress = ConsoleProgress(config.seasons)
+    progress = RunProgress(config.seasons, config.season_steps * config.seeds)
     try:
         has_checkpoint = resume and trainer.checkpoints.latest_step() is not None
         state = trainer.restore() if has_checkpoint else trainer.initial_state()
         trainer.run(state, progress)
     except Interrupted as stop:
         progress.close()
-        print(
-            f"stopped by signal {stop.args[0]} after season {trainer.counters['season']}; "
-            f"continue with: python experiments/run.py --resume {run_dir}"
-        )
+        print(stop_message(int(stop.args[0]), trainer.counters["season"], run_dir))
         return 128 + int(stop.args[0])
     except TrainingDiverged as error:
         progress.close()
         print(f"run.py: error: {error}")
         return 1
+    except EnvWorkerDied as error:
+        progress.close()
+        season = trainer.counters["season"]
+        kept = f"season {season} is saved" if season else "no season had finished"
+        print(f"run.py: error: {error}; {kept}; continue with: python experiments/run.py "
+              f"--resume {run_dir}")  # fmt: skip
+        return 1
     finally:
         trainer.close()
     progress.close()
-    print(summary(run_dir, config))
+    print(summary(run_dir, config, write_curves(run_dir)))
     return 0

@@ -220,6 +220,10 @@ def run_argv(point: SweepPoint, run_dir: Path, status: str) -> list[str]:
             command += [flag] if value else []
         elif key != "name":
             command += [flag, str(value)]
+    if "envs_per_seed" not in point.options:
+        # The point's config (RunConfig's 1 unless the file sets it), not run.py's auto count,
+        # which assumes the whole machine while points may run side by side.
+        command += ["--envs-per-seed", str(point.config.envs_per_seed)]
     return [*command, "--out", str(run_dir)]
 
 

@@ -1,11 +1,17 @@
 """Vector envs: shapes, seeding, SAME_STEP autoreset, ready-first stepping, (S, E) reshapes."""
 
+import os
+import signal
+import threading
+import time
+
 import numpy as np
 import pytest
 
 from jaxvis.envs.image_reach import ImageReachEnv
 from jaxvis.envs.vector import (
     EnvPool,
+    EnvWorkerDied,
     flatten_seeds,
     make_vector_env,
     next_observations,
@@ -130,3 +136,102 @@ def test_seed_reshape_round_trip():
 def test_bad_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         make_vector_env(REACH, **kwargs)
+
+
+# -- dead workers ------------------------------------------------------------------------
+
+
+def kill_worker(pool, w):
+    """SIGKILLs worker ``w`` (as the OOM killer or a segfault would end it); returns its pid."""
+    pid = pool._procs[w].pid
+    os.kill(pid, signal.SIGKILL)
+    return pid
+
+
+def close_promptly(pool) -> None:
+    """``close`` returns within 10 s and leaves no worker alive."""
+    start = time.monotonic()
+    pool.close()
+    assert time.monotonic() - start < 10
+    assert not any(proc.is_alive() for proc in pool._procs)
+
+
+def assert_died(error, pool, w, pid):
+    assert isinstance(error, RuntimeError)
+    assert error.worker == w and error.pid == pid and error.exitcode == -signal.SIGKILL
+    env_ids = list(range(w, pool.num_envs, pool.num_workers))
+    assert error.env_ids == env_ids
+    assert str(error) == (
+        f"env worker {w} (pid {pid}) died (killed by signal 9, SIGKILL); it ran sub-envs {env_ids}"
+    )
+
+
+def test_ready_first_recv_raises_when_a_worker_is_killed():
+    pool = make_vector_env(REACH, 2, 2, workers=2, env_kwargs=FAST_EPISODES)
+    rng = np.random.default_rng(2)
+    try:
+        pool.reset(seed=0)
+        pool.send(rng.uniform(-1, 1, (4, 2)).astype(np.float32), range(4))
+        pid = kill_worker(pool, 1)
+        killed_envs = {1, 3}
+        start = time.monotonic()
+        with pytest.raises(EnvWorkerDied) as caught:
+            # Results the worker sent before it died may still come back; keep the surviving
+            # worker busy (never sending to the dead one) until the death is raised.
+            while time.monotonic() - start < 10:
+                *_, env_ids = pool.recv()
+                live = [int(i) for i in env_ids if int(i) not in killed_envs]
+                pool.send(rng.uniform(-1, 1, (len(live), 2)).astype(np.float32), live)
+        assert time.monotonic() - start < 10
+        assert_died(caught.value, pool, 1, pid)
+    finally:
+        close_promptly(pool)
+
+
+@pytest.mark.parametrize("call", ["step", "reset"])
+def test_lockstep_call_raises_when_a_worker_is_killed(call):
+    pool = make_vector_env(REACH, 1, 3, workers=3, env_kwargs=FAST_EPISODES)
+    try:
+        pool.reset(seed=0)
+        pid = kill_worker(pool, 0)
+        start = time.monotonic()
+        with pytest.raises(EnvWorkerDied) as caught:
+            if call == "step":
+                pool.step(np.zeros((3, 2), np.float32))
+            else:
+                pool.reset(seed=1)
+        assert time.monotonic() - start < 10
+        assert_died(caught.value, pool, 0, pid)
+    finally:
+        close_promptly(pool)
+    pool.close()  # a second close is a no-op
+
+
+def test_lockstep_step_raises_when_a_worker_dies_mid_wait():
+    """The kill lands while ``step`` is blocked waiting (an env slower than the kill)."""
+    pool = make_vector_env(REACH, 1, 2, workers=2, env_kwargs=FAST_EPISODES)
+    try:
+        pool.reset(seed=0)
+        pid = pool._procs[1].pid
+        # Stop worker 1 so its step cannot finish before the kill, then kill it from a thread
+        # once the main thread is (about to be) blocked in step.
+        os.kill(pid, signal.SIGSTOP)
+        killer = threading.Timer(0.5, os.kill, (pid, signal.SIGKILL))
+        killer.start()
+        start = time.monotonic()
+        with pytest.raises(EnvWorkerDied) as caught:
+            pool.step(np.zeros((2, 2), np.float32))
+        assert time.monotonic() - start < 10
+        killer.join()
+        assert_died(caught.value, pool, 1, pid)
+    finally:
+        pool.close()
+
+
+def test_close_after_a_worker_died_is_prompt_and_stops_all_workers():
+    pool = make_vector_env(REACH, 2, 2, workers=2, env_kwargs=FAST_EPISODES)
+    pool.reset(seed=0)
+    pool.send(np.zeros((4, 2), np.float32), range(4))  # results left unread in flight
+    kill_worker(pool, 0)
+    close_promptly(pool)
+    assert pool._procs[0].exitcode == -signal.SIGKILL and pool._procs[1].exitcode == 0

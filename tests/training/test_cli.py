@@ -1,13 +1,22 @@
 """The run.py command line: malformed invocations, good ones, --resume, exit code 2."""
 
+import os
 from pathlib import Path
 
 import pytest
 
 from jaxvis.agents.ipg.config import IPGConfig
 from jaxvis.agents.sac.config import SACConfig
+from jaxvis.envs.quiet import VERBOSE_ENV
 from jaxvis.training.cli import CliError, CliPaths, main_exit_code, parse_cli
-from jaxvis.training.config import CONFIG_FILENAME, RunConfig, build_run_config, write_config
+from jaxvis.training.config import (
+    CONFIG_FILENAME,
+    RunConfig,
+    auto_envs_per_seed,
+    build_run_config,
+    write_config,
+)
+from jaxvis.training.loop import run_training
 
 
 @pytest.fixture
@@ -57,6 +66,7 @@ MALFORMED = [
     (["--stack", "0"], r"NetworkConfig\.frame_stack=0 is not allowed; allowed: int >= 1"),
     (["--seeds", "0"], r"RunConfig\.seeds=0 is not allowed; allowed: int >= 1"),
     (["--envs-per-seed", "-2"], r"RunConfig\.envs_per_seed=-2 is not allowed"),
+    (["--envs-per-seed", "many"], r"--envs-per-seed: 'many' is not an int or 'auto'"),
     (["--workers", "0"], r"RunConfig\.workers=0 is not allowed"),
     (["--seasons", "0"], r"RunConfig\.seasons=0 is not allowed"),
     (["--season-steps", "0"], r"season_steps=0 is not allowed"),
@@ -132,7 +142,7 @@ def test_help_names_every_choice(capsys):
 
 def test_defaults_and_default_out_dir(workdir):
     config, paths = parse_cli([])
-    assert config == RunConfig()
+    assert config == RunConfig(envs_per_seed=auto_envs_per_seed(1, 1024))
     assert paths.resume is False
     assert paths.out.parent == Path("runs") and paths.out.name.startswith("ipg-none-")
     assert not paths.out.exists()  # parsing creates nothing
@@ -188,3 +198,37 @@ def test_resume_names_every_changed_field(run_dir):
     with pytest.raises(CliError, match=r"agent\.gamma=0\.5 \(run: 0\.993\)") as info:
         parse_cli(argv)
     assert "agent.network.attention='luong' (run: 'none')" in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("cpus", "seeds", "envs"),
+    [(2, 1, 4), (2, 2, 2), (2, 5, 1), (16, 1, 8), (16, 2, 8), (16, 5, 4)],
+)
+def test_auto_envs_per_seed_uses_the_cores(cpus, seeds, envs):
+    """Two sub-envs per core over the seeds, at most 8, dividing the 1024-step season."""
+    assert auto_envs_per_seed(seeds, 1024, cpus=cpus) == envs
+
+
+def test_envs_per_seed_auto_is_the_default_and_an_int_or_a_config_file_wins(workdir, capsys):
+    auto = auto_envs_per_seed(2, 1024)
+    assert parse_cli(["--seeds", "2"])[0].envs_per_seed == auto
+    assert f"--envs-per-seed auto: {auto} envs per seed" in capsys.readouterr().out
+    assert parse_cli(["--seeds", "2", "--envs-per-seed", "auto"])[0].envs_per_seed == auto
+    assert parse_cli(["--envs-per-seed", "3", "--season-steps", "96"])[0].envs_per_seed == 3
+    assert parse_cli(["--set", "envs_per_seed=2"])[0].envs_per_seed == 2
+
+
+def test_verbose_lets_pybullet_print(workdir, monkeypatch):
+    monkeypatch.delenv(VERBOSE_ENV, raising=False)
+    parse_cli([])
+    assert VERBOSE_ENV not in os.environ
+    parse_cli(["--verbose"])
+    assert os.environ[VERBOSE_ENV] == "1"
+
+
+def test_an_unwritable_run_dir_is_a_one_line_error_before_any_env(capsys):
+    config = build_run_config({"env": "reach", "seasons": 1})
+    assert run_training(config, Path("/proc/forbidden/run"), resume=False) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("run.py: error: cannot write the run directory '/proc/forbidden/run'")
+    assert err.count("\n") == 1 and "Traceback" not in err

@@ -67,7 +67,9 @@ def test_ready_first_rows_equal_lockstep_rows(pool, goals):
     keys = jax.random.split(jax.random.key(1), SEEDS)
     lockstep, lock_stats = collector.collect(states, keys, STEPS, seed=5)
     progress: list[int] = []
-    ready, ready_stats = collector.collect_ready_first(states, keys, STEPS, 5, progress.append)
+    ready, ready_stats = collector.collect_ready_first(
+        states, keys, STEPS, 5, lambda done, *_: progress.append(done)
+    )
     for name, want, got in zip(lockstep._fields, lockstep, ready, strict=True):
         assert got.dtype == want.dtype, name
         np.testing.assert_array_equal(got, want, err_msg=name)

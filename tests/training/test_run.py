@@ -21,7 +21,9 @@ from jaxvis.training.learners import PPOLearner, check_finite
 from jaxvis.training.loop import metric_columns, run_training
 
 ROOT = Path(__file__).resolve().parents[2]
+# One env per seed (not auto): the 32-step seasons must finish ImageReach episodes.
 TINY = ["--env", "reach", "--season-steps", "32", "--eval-episodes", "2", "--workers", "1",
+        "--envs-per-seed", "1",
         "--set", "agent.network.conv_filters=[4, 4, 4]",
         "--set", "agent.network.torso_hidden=[16, 16, 16]"]  # fmt: skip
 ALGO_SETS = {
@@ -118,10 +120,11 @@ def _comparable(rows: list[dict[str, str]]) -> list[dict[str, str]]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo", ["ipg", "sac"])
+@pytest.mark.parametrize("algo", ["sac"])
 def test_resume_after_sigkill_gives_the_uninterrupted_metrics(tmp_path, algo):
     """Kill -9 after the first checkpoint, resume, and get exactly the uninterrupted run's
-    rows (seasons after the checkpoint are rewritten, none lost or duplicated)."""
+    rows (seasons after the checkpoint are rewritten, none lost or duplicated). IPG's case
+    is the dead env worker's below."""
     whole, killed = tmp_path / "whole", tmp_path / "killed"
     assert run(tiny_args(algo, whole, 3, "--her", "future")) == 0
     child = _child(tiny_args(algo, killed, 3, "--her", "future"))
@@ -130,6 +133,8 @@ def test_resume_after_sigkill_gives_the_uninterrupted_metrics(tmp_path, algo):
     child.communicate()
     assert run(["--resume", str(killed)]) == 0
     assert _comparable(read_metrics(killed)) == _comparable(read_metrics(whole))
+    # The figure of the run, redrawn after the resumed run.
+    assert (whole / "curves.png").is_file() and (killed / "curves.png").is_file()
 
 
 @pytest.mark.slow
@@ -144,6 +149,58 @@ def test_sigterm_saves_a_checkpoint_and_exits_cleanly(tmp_path):
     steps = sorted(int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit())
     seasons = {int(r["season"]) for r in read_metrics(out)}
     assert steps[-1] == max(seasons) + 1  # the last finished season is checkpointed
+    assert f"season {steps[-1]} (the last finished) is saved" in output
+
+
+@pytest.mark.slow
+def test_a_stop_in_the_first_season_says_nothing_was_saved(tmp_path):
+    """The progress line comes at the season's start; SIGTERM then, in a season far too long
+    to finish, leaves no checkpoint, and the message says so."""
+    out = tmp_path / "run"
+    child = _child(tiny_args("ppo", out, 2, "--season-steps", "100000"))
+    for line in child.stdout:
+        if line.startswith(b"season 1/2 |"):
+            assert b"ETA" in line
+            break
+    child.send_signal(signal.SIGTERM)
+    output = child.communicate(timeout=300)[0].decode()
+    assert child.returncode == 128 + signal.SIGTERM, output
+    assert "before any season finished: nothing was saved" in output, output
+    assert not (out / "checkpoints").exists() or not any((out / "checkpoints").iterdir())
+
+
+def _env_workers(pid: int) -> list[int]:
+    """The spawned multiprocessing children of ``pid`` (env workers, not the resource tracker)."""
+    children = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        children += [int(c) for c in (task / "children").read_text().split()]
+    return [c for c in children
+            if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]  # fmt: skip
+
+
+@pytest.mark.slow
+def test_a_dead_env_worker_ends_the_run_and_resume_continues_exactly(tmp_path):
+    """SIGKILL to one env worker of an IPG+HER run after the first checkpoint: the run exits 1
+    within 10 s naming the worker and its envs, and --resume gives the uninterrupted run's
+    rows."""
+    whole, broken = tmp_path / "whole", tmp_path / "broken"
+
+    def pooled(out: Path) -> list[str]:  # 2 env worker processes, 1 sub-env each
+        args = tiny_args("ipg", out, 3, "--her", "future", "--envs-per-seed", "2")
+        args[args.index("--workers") + 1] = "2"
+        return args
+
+    assert run(pooled(whole)) == 0
+    child = _child(pooled(broken))
+    _wait_for_checkpoint(child, broken, 1)
+    os.kill(min(_env_workers(child.pid)), signal.SIGKILL)  # the training envs' first worker
+    start = time.monotonic()
+    output = child.communicate(timeout=60)[0].decode()
+    assert time.monotonic() - start < 10 and child.returncode == 1, output
+    assert "env worker" in output and "died (killed by signal 9" in output and "sub-envs" in output
+    assert "Traceback" not in output
+    assert run(["--resume", str(broken)]) == 0
+    assert _comparable(read_metrics(broken)) == _comparable(read_metrics(whole))
 
 
 @pytest.mark.slow

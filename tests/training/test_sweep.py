@@ -135,6 +135,8 @@ def test_run_argv_builds_new_runs_and_resumes(tmp_path):
     assert "--lstm" in argv and argv[argv.index("--stack") + 1] == "3"
     assert argv[argv.index("--set") + 1] == "agent.network.conv_filters=[4, 4, 4]"
     assert argv[-2:] == ["--out", str(tmp_path / "run")]
+    # The point's envs per seed, not run.py's auto count (points may share the machine).
+    assert argv[argv.index("--envs-per-seed") + 1] == "1"
     resume = run_argv(point, tmp_path / "run", "started")
     assert resume[2:] == ["--resume", str(tmp_path / "run"), "--seasons", "35"]
 
