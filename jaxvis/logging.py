@@ -219,9 +219,8 @@ class RunProgress:
             self._live.start()
 
     def start_season(self, season: int) -> None:
-        """Season ``season`` (0-based) starts now."""
+        """Season ``season`` (0-based) starts now (shown at once only for the run's first)."""
         self.season, self._season_start = season, self.clock()
-        self._last_shown = -math.inf
         self.update(0, 0, math.nan)
 
     def eta_seconds(self, steps_done: int) -> float | None:

@@ -199,9 +199,11 @@ def test_progress_on_a_pipe_shows_eta_running_score_and_a_line_per_season():
     progress.update(500, 6, 0.5)  # 50 steps/s: 10 s left in this season, 20 s per later one
     clock.now = 130.0  # collection ended at 120 s; the update and validation took 10 s more
     progress.finish_season(0.5, 0.25, 10)
-    progress.start_season(1)
+    progress.start_season(1)  # shown: 20 s since the last line
     clock.now = 140.0
     progress.update(500, 3, 1.0)  # seasons take 30 s: 20 s left in this one, 30 in the last
+    clock.now = 145.0
+    progress.start_season(2)  # not shown: 5 s since the last line (short seasons stay quiet)
     progress.close()
     assert stream.getvalue().splitlines() == [
         "season 1/3 | 0/1,000 steps | 0.0 steps/s | 0 episodes, score nan | last val nan | ETA --",

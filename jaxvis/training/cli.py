@@ -52,10 +52,12 @@ class CliError(Exception):
 
 @dataclass(frozen=True)
 class CliPaths:
-    """Where the run lives: ``out`` is the run directory, ``resume`` whether it continues."""
+    """Where the run lives and for how long: ``out`` is the run directory, ``resume`` whether
+    it continues, ``max_hours`` the time box of this invocation (None: none)."""
 
     out: Path
     resume: bool
+    max_hours: float | None = None
 
 
 class _Parser(argparse.ArgumentParser):
@@ -115,6 +117,13 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
     add("--seed", type=int, help="base seed (default 0)")
     add("--out", metavar="DIR", help="new run directory (default runs/<algo>-<her>-<time>)")
     add("--resume", metavar="DIR", help="continue the run in DIR from its latest checkpoint")
+    add(
+        "--max-hours",
+        type=float,
+        metavar="H",
+        help="stop before a season that would not finish within H hours of the start, after "
+        "saving; exit status 75 (EX_TEMPFAIL): --resume continues",
+    )
     add("--verbose", action="store_true", help="show PyBullet's start-up lines")
 
 
@@ -206,6 +215,8 @@ def resume_config(saved: RunConfig, options: Mapping[str, Any]) -> RunConfig:
 def _resolve(args: argparse.Namespace) -> tuple[RunConfig, CliPaths]:
     if args.verbose:
         os.environ[VERBOSE_ENV] = "1"  # env worker processes inherit it
+    if args.max_hours is not None and not args.max_hours > 0:
+        raise CliError(f"--max-hours {args.max_hours} is not allowed; allowed: hours > 0")
     auto = args.envs_per_seed in (None, "auto")
     options = {**vars(args), "envs_per_seed": None} if auto else vars(args)
     if args.resume is None:
@@ -214,7 +225,7 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, CliPaths]:
             config = with_auto_envs(config, options)
         out = Path(args.out) if args.out is not None else default_out_dir(config)
         check_out_dir(out)
-        return config, CliPaths(out=out, resume=False)
+        return config, CliPaths(out=out, resume=False, max_hours=args.max_hours)
     if args.out is not None:
         raise CliError("--out and --resume cannot be combined (a resumed run stays in its DIR)")
     if args.preset is not None:
@@ -226,7 +237,8 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, CliPaths]:
         saved = read_config(run_dir)
     except ValueError as error:
         raise CliError(f"--resume {str(run_dir)!r} is not a jaxvis run: {error}") from error
-    return resume_config(saved, options), CliPaths(out=run_dir, resume=True)
+    paths = CliPaths(out=run_dir, resume=True, max_hours=args.max_hours)
+    return resume_config(saved, options), paths
 
 
 def parse_cli(argv: list[str], prog: str = "run.py") -> tuple[RunConfig, CliPaths]:

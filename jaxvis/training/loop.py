@@ -78,8 +78,15 @@ TAIL_COLUMNS = ("steps_per_s", "update_s", "wall_time")
 EVAL_SEED_OFFSET = 10_000_000  # evaluation env seeds never overlap the training envs'
 
 
+EX_TEMPFAIL = 75  # exit status of a run stopped by its deadline: resume later (sysexits.h)
+
+
 class Interrupted(Exception):
     """SIGINT/SIGTERM arrived; raised at the next env step."""
+
+
+class OutOfTime(Exception):
+    """The next season would not finish before the deadline (``--max-hours``)."""
 
 
 def loss_columns(algo: str, her: str = "none") -> tuple[str, ...]:
@@ -131,6 +138,7 @@ class Trainer:
 
     config: RunConfig
     run_dir: Path
+    deadline: float | None = None  # time.monotonic() by which the last season must end
 
     def __post_init__(self) -> None:
         cfg = self.config
@@ -152,6 +160,7 @@ class Trainer:
         self.counters = new_counters(cfg.seeds)
         self.stop_signal: int | None = None
         self.update_seconds = 0.0  # seconds of gradient updates in the running season
+        self.last_season_s: float | None = None  # wall time of the last season run here
 
     def initial_state(self) -> LearnerState:
         example = example_transition(
@@ -176,13 +185,16 @@ class Trainer:
         saved = self.counters["season"]
         try:
             while self.counters["season"] < self.config.seasons:
+                self._check_deadline()
+                start = time.monotonic()
                 state, row = self.season(state, progress)
+                self.last_season_s = time.monotonic() - start
                 csv.write_season(self.counters["season"] - 1, row)
                 tb.write_season(self.counters["season"] - 1, row)
                 if self._checkpoint_due():
                     self.save(state)
                     saved = self.counters["season"]
-        except (Interrupted, EnvWorkerDied):
+        except (Interrupted, EnvWorkerDied, OutOfTime):
             # ``state`` is the last finished season's (a season returns its state at its end).
             if saved < self.counters["season"]:
                 self.save(state)
@@ -192,6 +204,14 @@ class Trainer:
             csv.close()
             tb.close()
         return state
+
+    def _check_deadline(self) -> None:
+        """Raises OutOfTime if a season as long as the last one run here would end after the
+        deadline (the first season of a process always runs: there is nothing to go by)."""
+        if self.deadline is None or self.last_season_s is None:
+            return
+        if time.monotonic() + self.last_season_s > self.deadline:
+            raise OutOfTime(self.last_season_s)
 
     def _checkpoint_due(self) -> bool:
         season = self.counters["season"]
@@ -409,18 +429,24 @@ def prepare_run_dir(config: RunConfig, run_dir: Path, resume: bool) -> None:
     probe.unlink()
 
 
-def run_training(config: RunConfig, run_dir: Path, resume: bool) -> int:
+def run_training(
+    config: RunConfig, run_dir: Path, resume: bool, max_hours: float | None = None
+) -> int:
     """Trains (or resumes) the run in ``run_dir``; returns the process exit status:
     0 done, 1 diverged or an env worker died, 2 the run directory cannot be written,
-    128 + signal number when SIGINT/SIGTERM stopped it. Every stop keeps the last finished
-    season's checkpoint, so ``--resume`` continues with the rows an uninterrupted run gives."""
+    75 (EX_TEMPFAIL) the next season would not have finished within ``max_hours`` of the
+    start, 128 + signal number when SIGINT/SIGTERM stopped it. Every stop keeps the last
+    finished season's checkpoint, so ``--resume`` continues with the rows an uninterrupted
+    run gives."""
+    start = time.monotonic()
     try:
         prepare_run_dir(config, run_dir, resume)
     except OSError as error:
         print(f"run.py: error: cannot write the run directory {str(run_dir)!r}: {error}",
               file=sys.stderr)  # fmt: skip
         return 2
-    trainer = Trainer(config, run_dir)
+    deadline = None if max_hours is None else start + 3600.0 * max_hours
+    trainer = Trainer(config, run_dir, deadline)
     install_signal_handlers(trainer)
     progress = RunProgress(config.seasons, config.season_steps * config.seeds)
     try:
@@ -431,6 +457,14 @@ def run_training(config: RunConfig, run_dir: Path, resume: bool) -> int:
         progress.close()
         print(stop_message(int(stop.args[0]), trainer.counters["season"], run_dir))
         return 128 + int(stop.args[0])
+    except OutOfTime as stop:
+        progress.close()
+        season = trainer.counters["season"]
+        print(f"stopped before season {season + 1}: at the last season's pace "
+              f"({stop.args[0]:.0f} s) it would not finish within --max-hours {max_hours}; "
+              f"season {season} is saved; continue with: python experiments/run.py --resume "
+              f"{run_dir}")  # fmt: skip
+        return EX_TEMPFAIL
     except TrainingDiverged as error:
         progress.close()
         print(f"run.py: error: {error}")

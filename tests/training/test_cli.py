@@ -67,6 +67,7 @@ MALFORMED = [
     (["--seeds", "0"], r"RunConfig\.seeds=0 is not allowed; allowed: int >= 1"),
     (["--envs-per-seed", "-2"], r"RunConfig\.envs_per_seed=-2 is not allowed"),
     (["--envs-per-seed", "many"], r"--envs-per-seed: 'many' is not an int or 'auto'"),
+    (["--max-hours", "0"], r"--max-hours 0\.0 is not allowed; allowed: hours > 0"),
     (["--workers", "0"], r"RunConfig\.workers=0 is not allowed"),
     (["--seasons", "0"], r"RunConfig\.seasons=0 is not allowed"),
     (["--season-steps", "0"], r"season_steps=0 is not allowed"),

@@ -37,7 +37,7 @@ VOLATILE = {"steps_per_s", "update_s", "wall_time"}  # timings differ between ru
 
 
 def train(config, paths) -> int:
-    return run_training(config, paths.out, paths.resume)
+    return run_training(config, paths.out, paths.resume, paths.max_hours)
 
 
 def run(args: list[str]) -> int:
@@ -135,6 +135,20 @@ def test_resume_after_sigkill_gives_the_uninterrupted_metrics(tmp_path, algo):
     assert _comparable(read_metrics(killed)) == _comparable(read_metrics(whole))
     # The figure of the run, redrawn after the resumed run.
     assert (whole / "curves.png").is_file() and (killed / "curves.png").is_file()
+
+
+@pytest.mark.slow
+def test_a_deadline_stops_at_a_season_boundary_and_resume_continues_exactly(tmp_path, capsys):
+    """--max-hours too short for a second season: the first runs (nothing to estimate the
+    next from), then the run saves and exits 75; --resume gives the uninterrupted rows."""
+    whole, boxed = tmp_path / "whole", tmp_path / "boxed"
+    assert run(tiny_args("ppo", whole, 3)) == 0
+    assert run(tiny_args("ppo", boxed, 3, "--max-hours", "1e-6")) == 75
+    assert "stopped before season 2" in capsys.readouterr().out
+    assert [r["season"] for r in read_metrics(boxed)] == ["0"]
+    assert (boxed / "checkpoints" / "1").is_dir()
+    assert run(["--resume", str(boxed)]) == 0
+    assert _comparable(read_metrics(boxed)) == _comparable(read_metrics(whole))
 
 
 @pytest.mark.slow

@@ -51,13 +51,12 @@ class IPGConfig:
     dpg_through_critic_state: bool = False  # DPG also trains torso via Q's input (original)
     replay_batch_size: int = 128  # replay transitions per epoch (original batch 128)
     replay_capacity: int = 20_000  # replay buffer size, used by the host loop (original)
-    # Polyak keep-fraction of the target torso/actor/critic per critic step (one a epoch).
-    # keep ** num_epochs = 0.36 of the old target is left after a season (time constant one
-    # season; exp(-1 / num_epochs) gives that lag for other epoch counts). SPEC's 0.995 left
-    # 0.90 a season, a lag of about 10 seasons. On the probe task (4 critic steps a season)
-    # the one-season lag (0.78) scored 0.255 / 0.785 over seeds 2 / 3, 0.995 scored
-    # 0.31 / 0.265 / 0.215 / 0.36 over seeds 0-3 (README). The original had no target
-    # network; the closest setting is 0, a target equal to the online net after each step.
+    # Polyak keep-fraction of the target torso/actor/critic per critic step (one an epoch):
+    # keep ** num_epochs = 0.36 of the old target is left after a season, a time constant of
+    # one season (exp(-1 / num_epochs) gives that lag for other epoch counts); SPEC's 0.995
+    # left 0.90, a lag of about 10 seasons. Chosen on the probe task (README: 0.995 scored
+    # 0.29 on average over 4 seeds, the one-season lag 0.52 over 2, no lag 0.48 over 4). The
+    # original had no target network; the closest setting is 0 (the online net after each step).
     target_keep: float = 0.95
 
     def __post_init__(self) -> None:
