@@ -16,7 +16,7 @@ from jaxvis.training.loop import run_training
 
 
 def train(config, paths) -> int:
-    return run_training(config, paths.out, paths.resume, paths.max_hours)
+    return run_training(config, paths.out, paths.resume, paths.max_hours, paths.compile_cache)
 
 
 if __name__ == "__main__":

@@ -16,6 +16,10 @@ import pytest
 # ``learning`` run long jitted training loops (about 14x slower unoptimised) and get full
 # optimisation. The flag is read at compile time; subprocesses inherit it from here.
 os.environ["JAX_DISABLE_MOST_OPTIMIZATIONS"] = "1"
+# Runs started here (and their subprocesses) keep no persistent compilation cache: the
+# suite's thousands of tiny programs would pile up in the user's cache directory, and a warm
+# cache would hide compile-time regressions. tests/training/test_run.py tests the cache.
+os.environ["JAXVIS_COMPILE_CACHE"] = "off"
 
 
 @pytest.fixture(autouse=True)

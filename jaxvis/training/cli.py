@@ -22,6 +22,7 @@ from typing import Any, NoReturn
 from jaxvis.envs import ENV_IDS
 from jaxvis.envs.quiet import VERBOSE_ENV
 from jaxvis.networks.factory import ARCHS, ATTENTIONS
+from jaxvis.training.compilation import CACHE_ENV, default_cache_dir
 from jaxvis.training.config import (
     ALGOS,
     CONFIG_FILENAME,
@@ -53,11 +54,13 @@ class CliError(Exception):
 @dataclass(frozen=True)
 class CliPaths:
     """Where the run lives and for how long: ``out`` is the run directory, ``resume`` whether
-    it continues, ``max_hours`` the time box of this invocation (None: none)."""
+    it continues, ``max_hours`` the time box of this invocation (None: none),
+    ``compile_cache`` JAX's persistent compilation cache directory (None: off)."""
 
     out: Path
     resume: bool
     max_hours: float | None = None
+    compile_cache: Path | None = None
 
 
 class _Parser(argparse.ArgumentParser):
@@ -124,7 +127,19 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
         help="stop before a season that would not finish within H hours of the start, after "
         "saving; exit status 75 (EX_TEMPFAIL): --resume continues",
     )
+    add(
+        "--compile-cache",
+        metavar="DIR|off",
+        help="JAX's persistent compilation cache, so a second run of a config does not "
+        f"compile again (default {default_cache_dir()}; env {CACHE_ENV})",
+    )
     add("--verbose", action="store_true", help="show PyBullet's start-up lines")
+
+
+def _compile_cache(option: str | None) -> Path | None:
+    if option is None:
+        return default_cache_dir()
+    return None if option == "off" else Path(option)
 
 
 def _envs_per_seed(text: str) -> int | str:
@@ -225,7 +240,7 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, CliPaths]:
             config = with_auto_envs(config, options)
         out = Path(args.out) if args.out is not None else default_out_dir(config)
         check_out_dir(out)
-        return config, CliPaths(out=out, resume=False, max_hours=args.max_hours)
+        return config, CliPaths(out, False, args.max_hours, _compile_cache(args.compile_cache))
     if args.out is not None:
         raise CliError("--out and --resume cannot be combined (a resumed run stays in its DIR)")
     if args.preset is not None:
@@ -237,7 +252,7 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, CliPaths]:
         saved = read_config(run_dir)
     except ValueError as error:
         raise CliError(f"--resume {str(run_dir)!r} is not a jaxvis run: {error}") from error
-    paths = CliPaths(out=run_dir, resume=True, max_hours=args.max_hours)
+    paths = CliPaths(run_dir, True, args.max_hours, _compile_cache(args.compile_cache))
     return resume_config(saved, options), paths
 
 

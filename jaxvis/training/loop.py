@@ -31,6 +31,7 @@ from jaxvis.envs.wrappers import FrameStack
 from jaxvis.logging import MetricsCSV, RunProgress, TensorBoardWriter
 from jaxvis.replay.her import HERConfig, parse_her, success_init
 from jaxvis.training.collect import Collector, EpisodeStats, act_per_env
+from jaxvis.training.compilation import compile_seconds, enable_cache
 from jaxvis.training.config import RunConfig
 from jaxvis.training.curves import write_curves
 from jaxvis.training.evaluation import deterministic_act, evaluate
@@ -74,7 +75,7 @@ LOSS_COLUMNS = {
 }
 # HER runs: the fraction of relabelled replay copies whose hindsight goal counts as reached.
 HER_COLUMNS = ("her/relabel_reward_rate",)
-TAIL_COLUMNS = ("steps_per_s", "update_s", "wall_time")
+TAIL_COLUMNS = ("steps_per_s", "update_s", "compile_s", "wall_time")
 EVAL_SEED_OFFSET = 10_000_000  # evaluation env seeds never overlap the training envs'
 
 
@@ -225,6 +226,7 @@ class Trainer:
         """One season; returns the new state and the per-seed metrics row ``{name: [S]}``."""
         cfg, counters = self.config, self.counters
         season, start = counters["season"], time.perf_counter()
+        compile_start = compile_seconds()
         self.update_seconds = 0.0  # the learners block on their metrics, so this is compute
         steps = cfg.season_steps // cfg.envs_per_seed
         seed = cfg.seed + season * self.env.num_envs
@@ -249,6 +251,7 @@ class Trainer:
             self.eval_env, self.eval_act, state.agent, cfg.seeds, cfg.eval_episodes, val_seed, goals
         )
         row = self._book(stats, losses, val, val_len, steps, train_time, start)
+        row["compile_s"] = np.full(cfg.seeds, compile_seconds() - compile_start)
         episodes = int(np.sum(stats.count()))
         progress.finish_season(_mean_return(stats), float(np.mean(val)), episodes)
         return state, row
@@ -430,15 +433,22 @@ def prepare_run_dir(config: RunConfig, run_dir: Path, resume: bool) -> None:
 
 
 def run_training(
-    config: RunConfig, run_dir: Path, resume: bool, max_hours: float | None = None
+    config: RunConfig,
+    run_dir: Path,
+    resume: bool,
+    max_hours: float | None = None,
+    compile_cache: Path | None = None,
 ) -> int:
     """Trains (or resumes) the run in ``run_dir``; returns the process exit status:
     0 done, 1 diverged or an env worker died, 2 the run directory cannot be written,
     75 (EX_TEMPFAIL) the next season would not have finished within ``max_hours`` of the
     start, 128 + signal number when SIGINT/SIGTERM stopped it. Every stop keeps the last
     finished season's checkpoint, so ``--resume`` continues with the rows an uninterrupted
-    run gives."""
+    run gives. ``compile_cache`` turns JAX's persistent compilation cache on in that
+    directory (``jaxvis.training.compilation``)."""
     start = time.monotonic()
+    if compile_cache is not None:
+        enable_cache(compile_cache)
     try:
         prepare_run_dir(config, run_dir, resume)
     except OSError as error:

@@ -33,11 +33,11 @@ ALGO_SETS = {
     "sac": ["--set", "agent.batch_size=16", "--set", "agent.warmup_steps=16",
             "--set", "agent.episodes_per_update=1", "--set", "agent.gradient_steps=2"],
 }  # fmt: skip
-VOLATILE = {"steps_per_s", "update_s", "wall_time"}  # timings differ between runs
+VOLATILE = {"steps_per_s", "update_s", "compile_s", "wall_time"}  # timings differ between runs
 
 
 def train(config, paths) -> int:
-    return run_training(config, paths.out, paths.resume, paths.max_hours)
+    return run_training(config, paths.out, paths.resume, paths.max_hours, paths.compile_cache)
 
 
 def run(args: list[str]) -> int:
@@ -149,6 +149,22 @@ def test_a_deadline_stops_at_a_season_boundary_and_resume_continues_exactly(tmp_
     assert (boxed / "checkpoints" / "1").is_dir()
     assert run(["--resume", str(boxed)]) == 0
     assert _comparable(read_metrics(boxed)) == _comparable(read_metrics(whole))
+
+
+@pytest.mark.slow
+def test_a_second_run_loads_its_programs_from_the_compilation_cache(tmp_path):
+    """Two runs of one config with --compile-cache DIR, each in a fresh process: the first
+    fills DIR, the second compiles for less than half as long (compile_s, season 0)."""
+    cache = tmp_path / "cache"
+    compile_s = []
+    for name in ("first", "second"):
+        args = tiny_args("ppo", tmp_path / name, 1, "--compile-cache", str(cache))
+        child = _child(args)
+        output = child.communicate(timeout=300)[0].decode()
+        assert child.returncode == 0, output
+        compile_s.append(float(read_metrics(tmp_path / name)[0]["compile_s"]))
+        assert any(cache.iterdir())
+    assert 0 < compile_s[1] < 0.5 * compile_s[0], compile_s
 
 
 @pytest.mark.slow
