@@ -16,6 +16,9 @@ ENV_SPECS: dict[str, tuple[str, dict]] = {
     "jaxvis/RacecarZED-v0": ("jaxvis.envs.racecar:RacecarZEDEnv", {}),
     "jaxvis/RacecarZED40-v0": ("jaxvis.envs.racecar:make_racecar40", {}),
     "jaxvis/ImageReach-v0": ("jaxvis.envs.image_reach:ImageReachEnv", {}),
+    # Twice the step: random play succeeds in 22 % of episodes instead of 9.5 %, so a short
+    # run shows learning (README's 5-minute check; the learning tests train at this step).
+    "jaxvis/ImageReachEasy-v0": ("jaxvis.envs.image_reach:ImageReachEnv", {"step_size": 0.3}),
     # The reset observation is the goal image, the desired goal HER takes (SPEC §5).
     "jaxvis/ImageReachGoal-v0": ("jaxvis.envs.image_reach:ImageReachEnv", {"goal_cue": True}),
 }

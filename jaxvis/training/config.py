@@ -53,6 +53,7 @@ ENV_ALIASES = {
     "racecar": "jaxvis/RacecarZED40-v0",
     "racecar-raw": "jaxvis/RacecarZED-v0",
     "reach": "jaxvis/ImageReach-v0",
+    "reach-easy": "jaxvis/ImageReachEasy-v0",
     "reach-goal": "jaxvis/ImageReachGoal-v0",
 }
 # Marks a config.json as written by jaxvis (``--resume`` refuses anything else).

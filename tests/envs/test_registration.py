@@ -28,6 +28,7 @@ def test_all_ids_registered_on_import():
         "jaxvis/RacecarZED-v0",
         "jaxvis/RacecarZED40-v0",
         "jaxvis/ImageReach-v0",
+        "jaxvis/ImageReachEasy-v0",
         "jaxvis/ImageReachGoal-v0",
     }
     assert all(env_id in gym.registry for env_id in ENV_IDS)
