@@ -74,7 +74,7 @@ def resolve_checkpoint(path: Path) -> tuple[Path, int | None]:
 
 def restore_seed_state(config: RunConfig, run_dir: Path, step: int | None, seed_index: int, env):
     """The agent and seed ``seed_index``'s agent state restored from the run's checkpoint."""
-    her = parse_her(config.her)
+    her = parse_her(config.her, **config.her_options)
     obs_space = agent_obs_space(env.observation_space, her is not None)
     agent = MAKERS[config.algo](config.agent, obs_space, env.action_space)
     learner = LEARNERS[config.algo](agent, config.seed_path, config.update_loop, her)

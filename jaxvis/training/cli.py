@@ -186,8 +186,8 @@ def with_auto_envs(config: RunConfig, options: Mapping[str, Any]) -> RunConfig:
     if "envs_per_seed" in requested_overrides(options):
         return config
     envs = auto_envs_per_seed(config.seeds, config.season_steps)
-    print(f"--envs-per-seed auto: {envs} envs per seed ({os.cpu_count()} CPUs, "
-          f"{config.seeds} seeds)")  # fmt: skip
+    seeds = f"{config.seeds} seed" + ("s" if config.seeds > 1 else "")
+    print(f"--envs-per-seed auto: {envs} envs per seed ({os.cpu_count()} CPUs, {seeds})")
     return apply_overrides(config, {"envs_per_seed": envs})
 
 
