@@ -9,6 +9,8 @@ possible over a seed's ``E`` envs), so short episodes are not over-represented t
 
 from __future__ import annotations
 
+import functools
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -42,21 +44,50 @@ def evaluate(
     episodes: int,
     seed: int,
     goals: bool = False,
+    ready_first: bool | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Plays ``episodes`` deterministic episodes per seed (with ``goals``, the policy sees
     (state, initial observation) pairs, as in training).
 
+    ``ready_first`` (default: where the env offers it, ``EnvPool``) steps each env again as
+    soon as its result is back, until it has played its quota, so no env waits for the
+    slowest; otherwise every env steps together until every quota is played. The policy is
+    deterministic and acts per env, so both count the same episodes (each env's first
+    ``episode_quota``), and both sum them exactly (``math.fsum``): the same numbers.
+
     Returns:
         ``(mean_return [S], mean_length [S])``.
     """
-    quota = np.tile(episode_quota(episodes, env.num_envs // num_seeds), (num_seeds, 1))
+    quota = np.tile(episode_quota(episodes, env.num_envs // num_seeds), num_seeds)
+    if ready_first is None:
+        ready_first = hasattr(env, "recv")
+    play = _play_ready_first if ready_first else _play_lockstep
+    finished = play(env, functools.partial(act, states), num_seeds, quota, seed, goals)
+    per_seed = np.array_split(np.arange(env.num_envs), num_seeds)
+    means = [
+        [math.fsum(x[k] for i in envs for x in finished[i]) / episodes for k in (0, 1)]
+        for envs in per_seed
+    ]
+    return tuple(np.array(column) for column in zip(*means, strict=True))
+
+
+# Each sub-env's (return, length) of its counted episodes, in order.
+Finished = list[list[tuple[float, int]]]
+Policy = Callable[[np.ndarray], jax.Array]  # obs [S, E, ...] -> actions [S, E, A]
+
+
+def _play_lockstep(
+    env: Any, policy: Policy, num_seeds: int, quota: np.ndarray, seed: int, goals: bool
+) -> Finished:
+    """Steps every env together until every quota (int ``[S * E]``) is played."""
+    quota = quota.reshape(num_seeds, -1).copy()
     returns, lengths = np.zeros((2, *quota.shape))
-    totals = np.zeros((2, num_seeds))  # summed returns and lengths of counted episodes
+    finished: Finished = [[] for _ in range(env.num_envs)]
     obs, _ = env.reset(seed=seed)
     obs = unflatten_seeds(obs, num_seeds)
     tracker = GoalTracker(obs) if goals else None
     while quota.any():
-        actions = np.asarray(act(states, obs if tracker is None else tracker.pair(obs)))
+        actions = np.asarray(policy(obs if tracker is None else tracker.pair(obs)))
         obs, reward, terminated, truncated, _ = env.step(flatten_seeds(actions))
         obs = unflatten_seeds(obs, num_seeds)
         returns += unflatten_seeds(reward, num_seeds)
@@ -67,6 +98,39 @@ def evaluate(
         for s, e in zip(*np.nonzero(ended), strict=True):
             if quota[s, e] > 0:
                 quota[s, e] -= 1
-                totals[:, s] += (returns[s, e], lengths[s, e])
+                finished[s * quota.shape[1] + e].append((returns[s, e], lengths[s, e]))
             returns[s, e] = lengths[s, e] = 0.0
-    return totals[0] / episodes, totals[1] / episodes
+    return finished
+
+
+def _play_ready_first(
+    env: Any, policy: Policy, num_seeds: int, quota: np.ndarray, seed: int, goals: bool
+) -> Finished:
+    """Steps each env as soon as its result is back until its quota is played."""
+    n, space, quota = env.num_envs, env.single_observation_space, quota.copy()
+    obs = np.zeros((n, *space.shape), space.dtype)
+    goal = np.zeros_like(obs)  # each env's episode's first observation
+    returns, lengths = np.zeros((2, n))
+    started = np.zeros(n, bool)
+    finished: Finished = [[] for _ in range(n)]
+    env.send_reset(seed=seed)
+    while env.pending:
+        new_obs, reward, terminated, truncated, _, env_ids = env.recv()
+        for k, i in enumerate(env_ids):
+            obs[i] = new_obs[k]
+            if not started[i]:
+                started[i], goal[i] = True, new_obs[k]
+                continue
+            returns[i] += reward[k]
+            lengths[i] += 1
+            if terminated[k] or truncated[k]:
+                quota[i] -= 1
+                finished[i].append((returns[i], lengths[i]))
+                returns[i] = lengths[i] = 0.0
+                goal[i] = new_obs[k]  # the next episode's first observation
+        ready = np.array([i for i in env_ids if quota[i] > 0], np.int64)
+        if ready.size:
+            policy_obs = np.stack([obs, goal], axis=1) if goals else obs
+            actions = np.asarray(policy(unflatten_seeds(policy_obs, num_seeds)))
+            env.send(flatten_seeds(actions)[ready], ready)
+    return finished

@@ -15,6 +15,7 @@ from jaxvis.agents import PPOConfig, make_ppo
 from jaxvis.envs.vector import make_vector_env
 from jaxvis.networks import NetworkConfig
 from jaxvis.training.collect import Collector, act_per_env, episode_stats
+from jaxvis.training.evaluation import deterministic_act, evaluate
 from jaxvis.training.loop import agent_obs_space
 from jaxvis.training.seeds import over_seeds
 
@@ -42,7 +43,8 @@ def pool():
     env.close()
 
 
-def collector_pair(pool, goals: bool) -> tuple[Collector, object]:
+def agent_and_states(pool, goals: bool):
+    """A tiny PPO agent for the pool's spaces and its states for SEEDS seeds."""
     network = NetworkConfig(
         heads=("actor", "baseline"),
         conv_filters=(4, 4),
@@ -54,8 +56,11 @@ def collector_pair(pool, goals: bool) -> tuple[Collector, object]:
     obs_space = agent_obs_space(pool.single_observation_space, goals)
     agent = make_ppo(PPOConfig(network=network, season_steps=STEPS * ENVS), obs_space,
                      pool.single_action_space)  # fmt: skip
-    keys = jax.random.split(jax.random.key(0), SEEDS)
-    states = over_seeds(agent.init)(keys)
+    return agent, over_seeds(agent.init)(jax.random.split(jax.random.key(0), SEEDS))
+
+
+def collector_pair(pool, goals: bool) -> tuple[Collector, object]:
+    agent, states = agent_and_states(pool, goals)
     act = over_seeds(functools.partial(act_per_env, agent))
     return Collector(pool, act, SEEDS, goals=goals), states
 
@@ -82,6 +87,19 @@ def test_ready_first_rows_equal_lockstep_rows(pool, goals):
     # PPO stores its raw Gaussian samples (sigma 1: a third past the bound); the env got
     # them clipped (UnevenSteps refuses anything else).
     assert np.abs(lockstep.action).max() > 1.0
+
+
+@pytest.mark.parametrize("goals", [False, True])
+def test_ready_first_validation_plays_the_lockstep_episodes(pool, goals):
+    """The deterministic policy on envs that run out of step: each env plays its quota of
+    the same episodes as in lockstep (7 episodes over 2 envs per seed: quotas 4 and 3)."""
+    agent, states = agent_and_states(pool, goals)
+    act = over_seeds(functools.partial(deterministic_act, agent))
+    args = (pool, act, states, SEEDS, 7, 11, goals)
+    lockstep, ready = evaluate(*args, ready_first=False), evaluate(*args, ready_first=True)
+    np.testing.assert_array_equal(ready[0], lockstep[0])
+    np.testing.assert_array_equal(ready[1], lockstep[1])
+    assert np.all(lockstep[1] > 0)
 
 
 def test_episode_stats_books_in_time_order():
