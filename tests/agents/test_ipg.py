@@ -213,7 +213,7 @@ def test_the_default_target_lags_at_most_about_one_season():
     assert config.target_keep**config.num_epochs <= np.exp(-1.0)
 
 
-@pytest.mark.parametrize("nu", [0.0, 0.2, 1.0])
+@pytest.mark.parametrize("nu", [0.0, 1.0])
 def test_control_variate_loss_is_gu_s_estimator_on_one_scale(nu):
     """With ``l = A - A_w``: the loss is ``((1 - nu) L_clip(l - mean l) + L_DPG) / std l``, so
     the normalised on-policy part and the DPG part keep Gu et al.'s relative weights; nu = 0

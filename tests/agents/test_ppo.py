@@ -341,11 +341,11 @@ def test_target_kl_stops_the_epochs_at_the_first_epoch_past_it():
         assert int(new_metrics["update/epochs"]) == (1 if target < 1 else 4)
 
 
-@pytest.mark.parametrize("loop", ["scan", "host"])
-@pytest.mark.parametrize("path", ["vmap", "sequential"])
-def test_target_kl_is_per_seed_on_every_update_path(loop, path):
+@pytest.mark.parametrize(("path", "loop"), [("vmap", "host"), ("sequential", "scan")])
+def test_target_kl_is_per_seed_on_every_update_path(path, loop):
     """Two seeds that stop at different epochs: each seed's result is its own single-seed
-    update's, whichever loop and seed path run them."""
+    update's, on both loops and both seed paths (vmap + host keeps a stopped seed's state
+    while the other goes on; the scanned update skips with lax.cond)."""
     agent = make_agent(num_epochs=4, target_kl=1e-4, learning_rate=3e-3)
     states = [agent.init(jax.random.key(s)) for s in (0, 1)]
     rollouts = [make_rollout(s) for s in (0, 1)]

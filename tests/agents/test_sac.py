@@ -506,7 +506,8 @@ def test_learns_image_reach_with_a_progress_reward():
 @pytest.mark.slow
 @pytest.mark.learning
 def test_learns_sparse_image_reach_with_a_wider_target():
-    """Budget: 16000 env steps (8 envs), 7872 updates of batch 64, about 45 s on 2 cores.
+    """Budget per seed: 16000 env steps (8 envs), 7872 updates of batch 64, about 45 s on 2
+    cores; 3 training seeds, whose mean success must reach the threshold.
 
     Sparse reward, trained with ``success_radius=0.2`` and scored on the default task (0.1).
     At the default radius SAC does not learn in this budget: random play earns the reward on
@@ -517,12 +518,20 @@ def test_learns_sparse_image_reach_with_a_wider_target():
     16k-48k env steps, batch 64/128/256, updates per step 0.25-1, initial alpha 0.2/0.05/0.01,
     fixed alpha 0.01-0.05, target entropy 0, polyak 0.99, log_std_init 0, the original's Q
     widths, and SAC+HER future on ImageReachGoal; ``actor_trains_torso=True`` diverges
-    (Q ~ -400). With this test's settings over 100 episodes, seeds 0/1/2: radius 0.2 gives
-    0.38/0.26/0.33, radius 0.15 gives 0.34/0.16/0.06."""
+    (Q ~ -400). With this test's settings over 100 episodes, seeds 0/1/2: radius 0.2 gave
+    0.38/0.26/0.33, radius 0.15 gave 0.34/0.16/0.06. Clipping SAC's log-std to [-20, 2],
+    which never binds here (the learned log-std stays near -1 to -0.2), changed the compiled
+    program and with it seed 0's run from 0.38 to 0.16 (seeds 1/2: 0.24/0.48): one seed of
+    this test moves that far with float rounding alone, hence the mean of three."""
     kwargs = {"step_size": TRAIN_STEP_SIZE, "success_radius": SPARSE_TRAIN_RADIUS}
-    env = make_reach_env(REACH_ENVS, kwargs)
-    agent, state, done = run_reach_per_step(reach_config(updates_per_step=0.5), env, SPARSE_STEPS)
-    rate = success_rate(agent, state, episodes=SPARSE_EPISODES)
-    print(f"SAC sparse ImageReach (trained at radius {SPARSE_TRAIN_RADIUS}): success {rate:.2f}")
-    assert done == (SPARSE_STEPS - 256) // 2
-    assert rate >= SPARSE_THRESHOLD
+    rates = []
+    for seed in range(3):
+        env = make_reach_env(REACH_ENVS, kwargs)
+        config = reach_config(updates_per_step=0.5)
+        agent, state, done = run_reach_per_step(config, env, SPARSE_STEPS, seed=seed)
+        env.close()
+        assert done == (SPARSE_STEPS - 256) // 2
+        rates.append(success_rate(agent, state, episodes=SPARSE_EPISODES))
+    print(f"SAC sparse ImageReach (trained at radius {SPARSE_TRAIN_RADIUS}): success per seed "
+          f"{np.round(rates, 2).tolist()}, mean {np.mean(rates):.2f}")  # fmt: skip
+    assert np.mean(rates) >= SPARSE_THRESHOLD
