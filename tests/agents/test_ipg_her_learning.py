@@ -37,7 +37,8 @@ THRESHOLD_H = 0.6
 # algorithm, other random draws): 0.175 after 100 seasons and 0.22 after 200, while plain IPG
 # (no goal input, no HER) on the same env and budget reached 0.25 after 100 and 0.23-0.28 up
 # to 200. Uniform random actions succeed in 9.5 % (400 episodes). So HER is slower than plain
-# IPG here; the test guards that the goal-conditioned HER path learns at all.
+# IPG here; the test guards that the goal-conditioned HER path learns at all. With the
+# raw-sample likelihood and the one-season target lag: 0.23 before, 0.18 after (one seed).
 SUCCESS_THRESHOLD = 0.13
 
 

@@ -365,7 +365,8 @@ def test_target_kl_is_per_seed_on_every_update_path(path, loop):
 REACH_ENVS, REACH_STEPS, REACH_SEASONS = 32, 16, 100
 # Scored on the default ImageReach (step 0.15): uniform random actions succeed in 9.5 % of
 # episodes there (400 episodes). Measured with this seed: 0.26 with the original's two steps
-# per minibatch (33 s), 0.54 with joint_step (21 s).
+# per minibatch (33 s), 0.54 with joint_step (21 s); with the raw-sample likelihood 0.30 and
+# 0.56.
 PPO_REACH_THRESHOLD = 0.2
 
 
