@@ -87,6 +87,10 @@ class EpisodeStats:
         """int ``[S]``, episodes finished per seed."""
         return np.array([len(r) for r in self.returns])
 
+    def all_returns(self) -> list[float]:
+        """The finished episodes' returns of every seed, seed by seed."""
+        return [r for seed_returns in self.returns for r in seed_returns]
+
 
 class Collector:
     """Steps ``env`` (``S * E`` sub-envs, seed-major) with a seed-batched policy."""

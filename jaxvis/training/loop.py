@@ -264,7 +264,7 @@ class Trainer:
             update_start = time.perf_counter()
             holder["state"] = self.learner.on_step(holder["state"], rows, self.counters)
             self.update_seconds += time.perf_counter() - update_start
-        returns = [r for seed_returns in stats.returns for r in seed_returns]
+        returns = stats.all_returns()
         self._on_recv(progress, len(rows) * self.env.num_envs, len(returns), sum(returns))
         return holder["state"].agent
 
@@ -392,7 +392,7 @@ def summary(run_dir: Path, config: RunConfig, curves: Path | None = None) -> str
 
 def _mean_return(stats: EpisodeStats) -> float:
     """The mean return of a season's finished episodes over all seeds (NaN if none)."""
-    returns = [r for seed_returns in stats.returns for r in seed_returns]
+    returns = stats.all_returns()
     return float(np.mean(returns)) if returns else math.nan
 
 
