@@ -1,12 +1,13 @@
 """What every agent shares: the Agent protocol, per-loss optimisers over one shared params
 dict, the gradient step, and polyak averaging.
 
-Parameter sharing (SPEC §4): actor, critics and baseline share one feature-network params set
-(``params['torso']``, see ``jaxvis.networks.factory``). As in the original code, each loss has
-its own Adam state and updates the torso plus its own head: the actor loss trains
-``{'torso', 'actor'}``, the critic loss ``{'torso', 'critic'}``, the baseline loss
-``{'torso', 'baseline'}``. ``make_loss_optimizer`` builds such an optimiser; the frozen part of
-the tree gets zero updates (``optax.set_to_zero``), so one tree structure serves every loss.
+Parameter sharing (docs/protocol.md §6): actor, critics and baseline share one
+feature-network params set (``params['torso']``, see ``jaxvis.networks.factory``). As in the
+original code, each loss has its own Adam state and updates the torso plus its own head: the
+actor loss trains ``{'torso', 'actor'}``, the critic loss ``{'torso', 'critic'}``, the
+baseline loss ``{'torso', 'baseline'}``. ``make_loss_optimizer`` builds such an optimiser; the
+frozen part of the tree gets zero updates (``optax.set_to_zero``), so one tree structure
+serves every loss.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import optax
 
 from jaxvis.networks import NetworkConfig
 from jaxvis.types import Metrics, Params, PRNGKey
+from jaxvis.validation import check_field, is_real
 
 StateT = TypeVar("StateT")
 BatchT = TypeVar("BatchT", contravariant=True)
@@ -159,7 +161,7 @@ def gradient_step(
 
 
 def polyak_update(target: Params, online: Params, keep: float) -> Params:
-    """``target <- keep * target + (1 - keep) * online`` (SPEC: keep-fraction tau = 0.995)."""
+    """``target <- keep * target + (1 - keep) * online`` (docs/protocol.md §6)."""
     return optax.incremental_update(online, target, step_size=1.0 - keep)
 
 
@@ -168,10 +170,12 @@ def prefixed(metrics: dict[str, jax.Array], prefix: str) -> Metrics:
     return {f"{prefix}/{name}": value for name, value in metrics.items()}
 
 
-def check_field(owner: str, name: str, value: Any, ok: bool, allowed: str) -> None:
-    """Raises ValueError ``'<owner>.<name>=<value> is not allowed; allowed: <allowed>'``."""
-    if not ok:
-        raise ValueError(f"{owner}.{name}={value!r} is not allowed; allowed: {allowed}")
+def check_gamma(owner: str, gamma: Any) -> None:
+    """Every agent's discount: a float in (0, 1)."""
+    # Open at both ends: the critics and baselines learn an infinite-horizon sum (truncated
+    # steps and the season's cut bootstrap, and SAC's soft values add an entropy bonus every
+    # step), whose Bellman target has no fixed point at gamma = 1; gamma = 0 ignores the future.
+    check_field(owner, "gamma", gamma, is_real(gamma) and 0.0 < gamma < 1.0, "a float in (0, 1)")
 
 
 def check_obs_shape(owner: str, network: NetworkConfig, shape: tuple[int, ...]) -> None:

@@ -2,7 +2,8 @@
 log-probs, the per-epoch minibatch scan, the policy statistics, the baseline loss and the
 minibatch step (the original's actor step then baseline step, or the opt-in joint step).
 
-A season is one ``Transition [T, E]`` rollout (SPEC §4: 1024 env steps per seed). Its
+A season is one ``Transition [T, E]`` rollout (``RunConfig.season_steps = T * E``: 1024 env
+steps per seed by default; the agents take ``T`` and ``E`` from the rollout's shape). Its
 advantages, lambda-returns and old log-probs are computed once at the start of the update
 from the params that collected it: params only change at the end of a season, so they *are*
 the behaviour policy's. The ``T * E`` steps are then flattened and every epoch draws a fresh
@@ -37,8 +38,9 @@ torso run once: about half the compute per minibatch (``benchmarks/training_vs_e
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from functools import partial
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Self
 
 import chex
 import gymnasium
@@ -48,7 +50,7 @@ import optax
 
 from jaxvis.agents.base import (
     EPOCH_RAN,
-    check_field,
+    check_gamma,
     check_spaces,
     gradient_step,
     make_loss_optimizer,
@@ -64,6 +66,7 @@ from jaxvis.networks import (
 )
 from jaxvis.networks.goal import make_agent_networks
 from jaxvis.types import Metrics, Params, PRNGKey, Transition
+from jaxvis.validation import check_bool, check_field, is_int, is_real
 
 LIKELIHOODS = ("raw_sample", "clipped_action")
 
@@ -92,40 +95,71 @@ class SeasonBatch(NamedTuple):
     target: jax.Array
 
 
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
+@dataclass(frozen=True, kw_only=True)
+class OnPolicyConfig:
+    """The hyperparameters PPO and IPG share; defaults are the original code's.
 
+    A subclass gives ``network`` its default and sets ``required_heads`` (a class attribute,
+    not a field), the heads its network must have; its own fields follow these. The season's
+    length is the run's (``RunConfig.season_steps``): the update reads ``T * E`` from the
+    rollout, which must split into ``num_minibatches`` equal minibatches.
+    """
 
-def check_onpolicy_fields(config: Any) -> None:
-    """Validates the fields PPOConfig and IPGConfig share (ValueError names the field)."""
-    owner = type(config).__name__
-    for name in ("gamma", "gae_lambda"):
-        value = getattr(config, name)
-        check_field(owner, name, value, 0.0 <= value <= 1.0, "a float in [0, 1]")
-    for name in ("learning_rate", "adam_eps", "clip_epsilon"):
-        value = getattr(config, name)
-        check_field(owner, name, value, value > 0, "a float > 0")
-    check_field(owner, "entropy_coef", config.entropy_coef, config.entropy_coef >= 0, ">= 0")
-    for name in ("num_epochs", "num_minibatches", "season_steps"):
-        value = getattr(config, name)
-        check_field(owner, name, value, _is_int(value) and value >= 1, "an int >= 1")
-    check_field(
-        owner,
-        "season_steps",
-        config.season_steps,
-        config.season_steps % config.num_minibatches == 0,
-        f"a multiple of num_minibatches={config.num_minibatches}",
-    )
-    check_field(owner, "joint_step", config.joint_step, isinstance(config.joint_step, bool),
-                "True or False")  # fmt: skip
-    coef = config.baseline_coef
-    ok = isinstance(coef, int | float) and not isinstance(coef, bool) and coef > 0
-    check_field(owner, "baseline_coef", coef, ok, "a float > 0")
-    check_field(owner, "likelihood", config.likelihood, config.likelihood in LIKELIHOODS,
-                f"one of {LIKELIHOODS}")  # fmt: skip
-    kl = config.target_kl
-    ok = kl is None or (isinstance(kl, int | float) and not isinstance(kl, bool) and kl > 0)
-    check_field(owner, "target_kl", kl, ok, "None (every epoch runs) or a float > 0")
+    required_heads = ("actor", "baseline")
+
+    # Shared torso, clipped-Gaussian actor and the required heads (no batch norm).
+    network: NetworkConfig
+    gamma: float = 0.993  # discount (original code; the paper table says 0.995)
+    gae_lambda: float = 0.7  # GAE trace parameter (original)
+    learning_rate: float = 2e-4  # Adam step of every loss (original; the paper table: 0.002)
+    adam_eps: float = 1e-7  # Adam epsilon (Keras default, as the original)
+    num_epochs: int = 20  # passes over the season per update; IPG: one replay batch each (original)
+    num_minibatches: int = 8  # minibatches per epoch: 1024 / 8 = 128 steps (original batch 128)
+    clip_epsilon: float = 0.2  # clip range of the PPO ratio term (original)
+    entropy_coef: float = 0.0  # entropy bonus weight in the actor loss (original: none, c2 = 0)
+    per_dimension_ratio: bool = False  # one ratio per action dim (original) vs joint (standard)
+    # True: no GAE bootstrap through env time limits (original); the season-end cut bootstraps
+    time_limit_as_terminal: bool = False
+    # One Adam step per minibatch on actor loss + baseline_coef * baseline loss, the torso run
+    # once (Stable-Baselines3, CleanRL), instead of the original's actor step then baseline
+    # step with an Adam each: about half the compute per minibatch (opt-in, not the original).
+    joint_step: bool = False
+    baseline_coef: float = 0.5  # weight of the baseline loss in the joint step (SB3 vf_coef)
+    # Which action the likelihood ratio is taken on: the raw Gaussian sample (SB3, CleanRL),
+    # or the clipped env action under the unclipped density (the original; module docstring).
+    likelihood: str = "raw_sample"
+    # Stop the season's epochs after one whose mean approx KL exceeds this (SB3's target_kl);
+    # None runs every epoch, as the original.
+    target_kl: float | None = None
+
+    def __post_init__(self) -> None:
+        """Validates the shared fields (ValueError names the field and its value)."""
+        owner = type(self).__name__
+        check_gamma(owner, self.gamma)
+        lam = self.gae_lambda
+        check_field(owner, "gae_lambda", lam, is_real(lam) and 0.0 <= lam <= 1.0,
+                    "a float in [0, 1]")  # fmt: skip
+        for name in ("learning_rate", "adam_eps", "clip_epsilon", "baseline_coef"):
+            value = getattr(self, name)
+            check_field(owner, name, value, is_real(value) and value > 0, "a float > 0")
+        coef = self.entropy_coef
+        check_field(owner, "entropy_coef", coef, is_real(coef) and coef >= 0, "a float >= 0")
+        for name in ("num_epochs", "num_minibatches"):
+            value = getattr(self, name)
+            check_field(owner, name, value, is_int(value) and value >= 1, "an int >= 1")
+        for name in ("per_dimension_ratio", "time_limit_as_terminal", "joint_step"):
+            check_bool(owner, name, getattr(self, name))
+        check_field(owner, "likelihood", self.likelihood, self.likelihood in LIKELIHOODS,
+                    f"one of {LIKELIHOODS}")  # fmt: skip
+        kl = self.target_kl
+        ok = kl is None or (is_real(kl) and kl > 0)
+        check_field(owner, "target_kl", kl, ok, "None (every epoch runs) or a float > 0")
+        check_onpolicy_network(owner, self.network, self.required_heads)
+
+    @classmethod
+    def paper_table(cls, **overrides: Any) -> Self:
+        """The paper table's values (gamma 0.995, lr 0.002) instead of the code's."""
+        return cls(**{"gamma": 0.995, "learning_rate": 0.002, **overrides})
 
 
 def check_onpolicy_network(owner: str, network: NetworkConfig, heads: tuple[str, ...]) -> None:

@@ -1,7 +1,8 @@
 """Builds every algorithm's networks from one typed :class:`NetworkConfig`.
 
-Parameter sharing. SPEC: all algorithms share **one** feature-network parameter set between
-actor, critics and baseline (the original embedded one Keras FeatureNetwork in all of them).
+Parameter sharing (docs/protocol.md §6): all algorithms share **one** feature-network
+parameter set between actor, critics and baseline (the original embedded one Keras
+FeatureNetwork in all of them).
 :func:`make_networks` therefore returns a :class:`Networks` bundle of pure functions over a
 single params dict::
 
@@ -19,8 +20,10 @@ that wants a target critic with the online torso (the original SAC) passes
 ``{'torso': params['torso'], 'critic': target_critic}``; one that wants a target torso copies
 the subtree. Per-loss optimisers act on the same params, masked with ``optax.masked``.
 
-Goals (HER). With ``goal_conditioned`` the goal image goes through the same torso weights and
-the actor sees ``concat(f(s), f(g))``; the critics see it too iff ``critic_sees_goal``.
+Goals (HER). With ``goal_conditioned`` the observations are (state, goal) pairs: the goal image
+goes through the same torso weights and the actor sees ``concat(f(s), f(g))``; the critics see
+it too iff ``critic_sees_goal``. That bundle is ``jaxvis.networks.goal.GoalPairNetworks``, built
+by ``goal.make_agent_networks``; :func:`make_networks` builds the plain-observation one.
 """
 
 from dataclasses import dataclass
@@ -33,6 +36,7 @@ from jaxvis.networks.cnn import FeatureNetwork
 from jaxvis.networks.heads import LOG_STD_BOUNDS, EnsembleQHead, GaussianActorHead, ValueHead
 from jaxvis.networks.mlp import VectorTorso
 from jaxvis.types import Params
+from jaxvis.validation import check_choice, check_field, check_int, is_int, is_real
 
 ATTENTIONS = ("none", "luong", "bahdanau")
 ARCHS = (0, 1, 2, 3)
@@ -53,32 +57,17 @@ _WIDTH_FIELDS = (
 )
 
 
-def _check_choice(name: str, value: Any, allowed: tuple) -> None:
-    """Raises ValueError naming the field, its value and the allowed values."""
-    if value not in allowed:
-        raise ValueError(f"NetworkConfig.{name}={value!r} is not allowed; allowed: {allowed}")
-
-
-def _check_positive_int(label: str, value: Any) -> None:
-    """Raises ValueError naming ``label`` (e.g. 'NetworkConfig.num_q') unless value >= 1."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{label}={value!r} is not allowed; allowed: int >= 1")
-
-
 def _check_widths(name: str, value: Any) -> None:
     """Raises ValueError unless ``value`` is a non-empty tuple of positive ints."""
-    ok = isinstance(value, tuple) and len(value) > 0
-    if not ok or any(isinstance(w, bool) or not isinstance(w, int) or w < 1 for w in value):
-        raise ValueError(
-            f"NetworkConfig.{name}={value!r} is not allowed; allowed: non-empty tuple of ints >= 1"
-        )
+    ok = isinstance(value, tuple) and len(value) > 0 and all(is_int(w) and w >= 1 for w in value)
+    check_field("NetworkConfig", name, value, ok, "non-empty tuple of ints >= 1")
 
 
 @dataclass(frozen=True, kw_only=True)
 class NetworkConfig:
     """Static description of the feature network and heads (defaults: the original code)."""
 
-    # Feature network (SPEC section 2; original-code-notes 1.1-1.4).
+    # Feature network (docs/protocol.md §11-§13).
     torso: str = "cnn"  # 'cnn': uint8 images; 'mlp': float state vectors [D] (vector_hidden)
     vector_hidden: tuple[int, ...] = (256, 256)  # widths of the 'mlp' torso; last = features
     attention: str = "none"  # 'none' | 'luong' | 'bahdanau' (paper Sec. III-C)
@@ -93,7 +82,7 @@ class NetworkConfig:
     # Frames per call of the conv blocks (0: all at once; None: cnn.auto_conv_chunk, 22
     # Kuka or 32 Racecar frames on the CPU, one call on accelerators). Only the speed changes.
     conv_chunk: int | None = None
-    # Heads (SPEC section 3; original-code-notes 2).
+    # Heads (docs/protocol.md §14).
     heads: tuple[str, ...] = HEADS  # which heads get params: 'actor', 'critic', 'baseline'
     policy: str = "clipped_gaussian"  # PPO/IPG tanh*bound mean | 'tanh_gaussian' (SAC)
     action_bound: float = 1.0  # symmetric action limit (both envs: 1)
@@ -108,26 +97,25 @@ class NetworkConfig:
     critic_sees_goal: bool = True  # Q and V see the goal too (False = original)
 
     def __post_init__(self) -> None:
-        _check_choice("torso", self.torso, TORSOS)
-        _check_choice("attention", self.attention, ATTENTIONS)
-        _check_choice("arch", self.arch, ARCHS)
-        _check_choice("attention_form", self.attention_form, ATTENTION_FORMS)
-        _check_choice("norm", self.norm, NORMS)
-        _check_choice("policy", self.policy, POLICIES)
+        choices = {
+            "torso": TORSOS,
+            "attention": ATTENTIONS,
+            "arch": ARCHS,
+            "attention_form": ATTENTION_FORMS,
+            "norm": NORMS,
+            "policy": POLICIES,
+        }
+        for name, allowed in choices.items():
+            check_choice("NetworkConfig", name, getattr(self, name), allowed)
         for name in ("frame_stack", "lstm_units", "num_q"):
-            _check_positive_int(f"NetworkConfig.{name}", getattr(self, name))
+            check_int("NetworkConfig", name, getattr(self, name), 1)
         for name in _WIDTH_FIELDS:
             _check_widths(name, getattr(self, name))
         chunk = self.conv_chunk
-        if not (chunk is None or (type(chunk) is int and chunk >= 0)):
-            raise ValueError(
-                f"NetworkConfig.conv_chunk={chunk!r} is not allowed; allowed: None or int >= 0"
-            )
-        if not self.heads or any(h not in HEADS for h in self.heads):
-            raise ValueError(
-                f"NetworkConfig.heads={self.heads!r} is not allowed; allowed: a non-empty "
-                f"tuple of {HEADS}"
-            )
+        ok = chunk is None or (is_int(chunk) and chunk >= 0)
+        check_field("NetworkConfig", "conv_chunk", chunk, ok, "None or int >= 0")
+        ok = bool(self.heads) and all(h in HEADS for h in self.heads)
+        check_field("NetworkConfig", "heads", self.heads, ok, f"a non-empty tuple of {HEADS}")
         image_only = {"attention": "none", "frame_stack": 1, "use_lstm": False}
         for name, plain in image_only.items():
             if self.torso == "mlp" and getattr(self, name) != plain:
@@ -139,10 +127,8 @@ class NetworkConfig:
             raise ValueError(
                 f"NetworkConfig.use_lstm=True needs frame_stack >= 2, got {self.frame_stack}"
             )
-        if not self.action_bound > 0:
-            raise ValueError(
-                f"NetworkConfig.action_bound={self.action_bound!r} is not allowed; allowed: > 0"
-            )
+        bound = self.action_bound
+        check_field("NetworkConfig", "action_bound", bound, is_real(bound) and bound > 0, "> 0")
 
     @property
     def resolved_norm(self) -> str:
@@ -169,21 +155,13 @@ class NetworkConfig:
         return self.goal_conditioned and self.critic_sees_goal
 
 
-def _head_input(f_s: jax.Array, f_g: jax.Array | None, use_goal: bool, head: str) -> jax.Array:
-    """``concat(f_s, f_g)`` if the head sees the goal, else ``f_s``; both ``[..., F]``."""
-    if not use_goal:
-        return f_s
-    if f_g is None:
-        raise ValueError(f"the {head} head is goal-conditioned: pass goal features f_g")
-    return jnp.concatenate([f_s, f_g], axis=-1)
-
-
 @dataclass(frozen=True)
 class Networks:
     """Static bundle of the linen modules plus pure functions of the shared params dict.
 
-    Build it with :func:`make_networks`. Every method is pure and jittable; ``obs`` and
-    ``goal`` are ``uint8 [..., (S,) H, W, 3]``, features ``[..., F]``, actions ``[..., A]``.
+    Build it with :func:`make_networks`. Every method is pure and jittable; ``obs`` is
+    ``uint8 [..., (S,) H, W, 3]`` (or ``float32 [..., D]`` for the 'mlp' torso), features
+    ``[..., F]``, actions ``[..., A]``.
     """
 
     config: NetworkConfig
@@ -205,17 +183,19 @@ class Networks:
         params: Params = {"torso": variables["params"]}
         if "batch_stats" in variables:
             params["batch_stats"] = variables["batch_stats"]
-        f = self.torso.apply(variables, obs)
-        f_g = f if self.config.goal_conditioned else None
+        actor_in, critic_in = self._head_inputs(self.torso.apply(variables, obs))
         if "actor" in self.config.heads:
-            actor_in = _head_input(f, f_g, self.config.goal_conditioned, "actor")
             params["actor"] = self.actor_head.init(actor_key, actor_in)["params"]
-        critic_in = _head_input(f, f_g, self.config.critic_goal, "critic")
         if "critic" in self.config.heads:
             params["critic"] = self.critic_head.init(critic_key, critic_in, action)["params"]
         if "baseline" in self.config.heads:
             params["baseline"] = self.baseline_head.init(baseline_key, critic_in)["params"]
         return params
+
+    def _head_inputs(self, f: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """What the actor and the critics read, from the torso features of one observation
+        (here ``f`` for both; the pair form widens them)."""
+        return f, f
 
     def _torso_variables(self, params: Params) -> dict[str, Any]:
         variables = {"params": params["torso"]}
@@ -259,58 +239,49 @@ class Networks:
         """Boolean pytree like ``params``: False on ``batch_stats`` (for ``optax.masked``)."""
         return {k: jax.tree.map(lambda _, k=k: k != "batch_stats", v) for k, v in params.items()}
 
-    def actor_apply(
-        self, params: Params, f_s: jax.Array, f_g: jax.Array | None = None
-    ) -> tuple[jax.Array, jax.Array]:
-        """``(mean, log_std)`` ``[..., A]`` from state (and goal) features; ``f_g`` is
-        ignored unless ``config.goal_conditioned``.
+    def actor_apply(self, params: Params, f: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """``(mean, log_std)`` ``[..., A]`` from :meth:`features`.
 
         For ``policy='clipped_gaussian'`` the mean is ``bound * tanh(.)``; for
         ``'tanh_gaussian'`` it is the pre-tanh mean (see ``distributions``).
         """
-        x = _head_input(f_s, f_g, self.config.goal_conditioned, "actor")
-        return self.actor_head.apply({"params": params["actor"]}, x)
+        return self.actor_head.apply({"params": params["actor"]}, f)
 
-    def q_apply(
-        self, params: Params, f_s: jax.Array, action: jax.Array, f_g: jax.Array | None = None
-    ) -> jax.Array:
-        """Q-values ``[..., num_q]``; ``f_g`` is ignored unless ``config.critic_goal``."""
-        x = _head_input(f_s, f_g, self.config.critic_goal, "critic")
-        return self.critic_head.apply({"params": params["critic"]}, x, action)
+    def q_apply(self, params: Params, f: jax.Array, action: jax.Array) -> jax.Array:
+        """Q-values ``[..., num_q]`` from :meth:`features` and actions."""
+        return self.critic_head.apply({"params": params["critic"]}, f, action)
 
-    def value_apply(
-        self, params: Params, f_s: jax.Array, f_g: jax.Array | None = None
-    ) -> jax.Array:
-        """Baseline values ``[...]``; ``f_g`` is ignored unless ``config.critic_goal``."""
-        x = _head_input(f_s, f_g, self.config.critic_goal, "baseline")
-        return self.baseline_head.apply({"params": params["baseline"]}, x)
+    def value_apply(self, params: Params, f: jax.Array) -> jax.Array:
+        """Baseline values ``[...]`` from :meth:`features`."""
+        return self.baseline_head.apply({"params": params["baseline"]}, f)
 
-    def _goal_features(self, params: Params, goal: jax.Array | None) -> jax.Array | None:
-        return None if goal is None else self.features(params, goal)
+    def actor(self, params: Params, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """:meth:`actor_apply` on observations: ``(mean, log_std)`` ``[..., A]``."""
+        return self.actor_apply(params, self.features(params, obs))
 
-    def actor(
-        self, params: Params, obs: jax.Array, goal: jax.Array | None = None
-    ) -> tuple[jax.Array, jax.Array]:
-        """:meth:`actor_apply` on images: ``(mean, log_std)`` ``[..., A]``."""
-        f_s = self.features(params, obs)
-        return self.actor_apply(params, f_s, self._goal_features(params, goal))
+    def q(self, params: Params, obs: jax.Array, action: jax.Array) -> jax.Array:
+        """:meth:`q_apply` on observations: ``[..., num_q]``."""
+        return self.q_apply(params, self.features(params, obs), action)
 
-    def q(
-        self, params: Params, obs: jax.Array, action: jax.Array, goal: jax.Array | None = None
-    ) -> jax.Array:
-        """:meth:`q_apply` on images: ``[..., num_q]``."""
-        f_g = self._goal_features(params, goal) if self.config.critic_goal else None
-        return self.q_apply(params, self.features(params, obs), action, f_g)
-
-    def value(self, params: Params, obs: jax.Array, goal: jax.Array | None = None) -> jax.Array:
-        """:meth:`value_apply` on images: ``[...]``."""
-        f_g = self._goal_features(params, goal) if self.config.critic_goal else None
-        return self.value_apply(params, self.features(params, obs), f_g)
+    def value(self, params: Params, obs: jax.Array) -> jax.Array:
+        """:meth:`value_apply` on observations: ``[...]``."""
+        return self.value_apply(params, self.features(params, obs))
 
 
 def make_networks(config: NetworkConfig, action_dim: int) -> Networks:
-    """Builds the torso and heads described by ``config`` for ``action_dim`` actions."""
-    _check_positive_int("make_networks action_dim", action_dim)
+    """Builds the torso and heads described by ``config`` for ``action_dim`` actions, for
+    plain observations.
+
+    Raises:
+        ValueError: if ``action_dim`` is not a positive int, or ``config.goal_conditioned``
+            (whose (state, goal) pairs ``jaxvis.networks.goal.make_agent_networks`` builds).
+    """
+    check_int("make_networks", "action_dim", action_dim, 1)
+    if config.goal_conditioned:
+        raise ValueError(
+            "make_networks builds networks for plain observations; a goal_conditioned config "
+            "takes (state, goal) pairs: use jaxvis.networks.goal.make_agent_networks"
+        )
     torso = (
         VectorTorso(config.vector_hidden)
         if config.torso == "mlp"

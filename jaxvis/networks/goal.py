@@ -12,7 +12,7 @@ stores plain frames; HER builds the pairs from relabelled goals at sample time
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import jax
 import jax.numpy as jnp
@@ -57,6 +57,10 @@ class GoalPairNetworks(Networks):
     def init(self, key: jax.Array, obs: jax.Array, action: jax.Array) -> Params:
         return Networks.init(self, key, self._split(obs)[0], action)
 
+    def _head_inputs(self, f: jax.Array) -> tuple[jax.Array, jax.Array]:
+        both = jnp.concatenate([f, f], axis=-1)  # the shapes of concat(f(s), f(g))
+        return both, self._critic_input(both)
+
     def features(self, params: Params, obs: jax.Array, *, train: bool = False) -> jax.Array:
         """``concat(f(s), f(g))`` ``[..., 2F]`` of pairs ``[..., 2, *obs_shape]``."""
         state, goal = self._split(obs)
@@ -66,39 +70,18 @@ class GoalPairNetworks(Networks):
     def _critic_input(self, f: jax.Array) -> jax.Array:
         return f if self.config.critic_goal else f[..., : f.shape[-1] // 2]
 
-    def actor_apply(
-        self, params: Params, f_s: jax.Array, f_g: jax.Array | None = None
-    ) -> tuple[jax.Array, jax.Array]:
-        return self.actor_head.apply({"params": params["actor"]}, f_s)
+    def q_apply(self, params: Params, f: jax.Array, action: jax.Array) -> jax.Array:
+        return Networks.q_apply(self, params, self._critic_input(f), action)
 
-    def q_apply(
-        self, params: Params, f_s: jax.Array, action: jax.Array, f_g: jax.Array | None = None
-    ) -> jax.Array:
-        return self.critic_head.apply({"params": params["critic"]}, self._critic_input(f_s), action)
-
-    def value_apply(
-        self, params: Params, f_s: jax.Array, f_g: jax.Array | None = None
-    ) -> jax.Array:
-        return self.baseline_head.apply({"params": params["baseline"]}, self._critic_input(f_s))
-
-    def actor(
-        self, params: Params, obs: jax.Array, goal: jax.Array | None = None
-    ) -> tuple[jax.Array, jax.Array]:
-        return self.actor_apply(params, self.features(params, obs))
-
-    def q(
-        self, params: Params, obs: jax.Array, action: jax.Array, goal: jax.Array | None = None
-    ) -> jax.Array:
-        return self.q_apply(params, self.features(params, obs), action)
-
-    def value(self, params: Params, obs: jax.Array, goal: jax.Array | None = None) -> jax.Array:
-        return self.value_apply(params, self.features(params, obs))
+    def value_apply(self, params: Params, f: jax.Array) -> jax.Array:
+        return Networks.value_apply(self, params, self._critic_input(f))
 
 
 def make_agent_networks(config: NetworkConfig, action_dim: int) -> Networks:
     """:func:`make_networks`, or its pair form when ``config.goal_conditioned``."""
-    networks = make_networks(config, action_dim)
     if not config.goal_conditioned:
-        return networks
+        return make_networks(config, action_dim)
+    # The modules do not depend on the goal flag: only the heads' input widths (at init) do.
+    networks = make_networks(replace(config, goal_conditioned=False), action_dim)
     fields = {name: getattr(networks, name) for name in networks.__dataclass_fields__}
-    return GoalPairNetworks(**fields, obs_rank=config.obs_rank)
+    return GoalPairNetworks(**{**fields, "config": config}, obs_rank=config.obs_rank)

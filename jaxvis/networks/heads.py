@@ -1,7 +1,7 @@
-"""Actor, Q-critic and V-baseline heads (SPEC section 3). They take torso features.
+"""Actor, Q-critic and V-baseline heads (docs/protocol.md §14). They take torso features.
 
 Feature inputs are ``[..., F]`` where ``F`` is 64, or 128 for ``concat(f(s), f(g))`` in the
-goal-conditioned case; the concatenation is done by the factory, not here.
+goal-conditioned case; the concatenation is done by ``jaxvis.networks.goal``, not here.
 """
 
 from collections.abc import Sequence

@@ -1,4 +1,6 @@
-"""Hindsight experience replay (HER) for single-goal image envs (SPEC §5), relabelled on device.
+"""Hindsight experience replay (HER) for single-goal image envs, relabelled on device.
+
+The protocol and the original's HER are in docs/protocol.md §10.
 
 Goals are never stored per transition. The desired goal of every episode is its initial
 observation (as in the original code, whose second reset image was the goal), which the
@@ -62,12 +64,14 @@ TreeT = TypeVar("TreeT")
 
 
 def _reject(name: str, value: object, allowed: str) -> None:
-    raise ValueError(f"HERConfig.{name}={value!r} is not allowed; allowed: {allowed}")
+    from jaxvis.validation import reject
+
+    reject("HERConfig", name, value, allowed)
 
 
 @dataclass(frozen=True, kw_only=True)
 class HERConfig:
-    """How transitions are relabelled (SPEC §5; original-code notes §3.4)."""
+    """How transitions are relabelled (docs/protocol.md §10)."""
 
     strategy: str  # hindsight goal source: 'future' | 'final' | 'success'
     feature_distance: bool = False  # the "-F" variants: distance on features, not pixels

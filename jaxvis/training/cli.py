@@ -22,15 +22,14 @@ from typing import Any, NoReturn
 from jaxvis.envs import ENV_IDS
 from jaxvis.envs.quiet import VERBOSE_ENV
 from jaxvis.networks.factory import ARCHS, ATTENTIONS
+from jaxvis.replay.her import HER_NAMES as HER_MODES
 from jaxvis.training.compilation import CACHE_ENV, default_cache_dir
 from jaxvis.training.config import (
     ALGOS,
     CONFIG_FILENAME,
     ENV_ALIASES,
-    HER_MODES,
     MAX_AUTO_ENVS_PER_SEED,
     PRESETS,
-    UPDATE_LOOPS,
     RunConfig,
     apply_overrides,
     auto_envs_per_seed,
@@ -40,6 +39,7 @@ from jaxvis.training.config import (
     requested_overrides,
 )
 from jaxvis.training.seeds import SEED_PATHS
+from jaxvis.training.updates import UPDATE_LOOPS
 
 DEFAULT_RUNS_DIR = Path("runs")
 

@@ -1,9 +1,9 @@
 """The run's typed configuration: :class:`RunConfig`, built from CLI options and overrides.
 
-Sources, lowest priority first (SPEC §6, DESIGN §5):
+Sources, lowest priority first:
 1. the algorithm's default agent config (``XConfig()``, or ``XConfig.paper_table()`` with
    ``preset='paper-table'``), plus what follows from other choices: HER turns on
-   ``network.goal_conditioned`` and PPO/IPG's ``agent.season_steps`` follows ``season_steps``;
+   ``network.goal_conditioned`` and a state-vector env the MLP torso;
 2. the flat CLI options (``--attention`` -> ``agent.network.attention``, ``--stack`` ->
    ``agent.network.frame_stack``, ``--lstm`` -> ``agent.network.use_lstm``, ...);
 3. the ``--config`` file (YAML or TOML: a nested mapping of field names);
@@ -25,6 +25,7 @@ import types
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -35,17 +36,15 @@ from jaxvis.agents.ipg.config import IPGConfig
 from jaxvis.agents.ppo.config import PPOConfig
 from jaxvis.agents.sac.config import SACConfig
 from jaxvis.envs.spaces import check_env_id, is_vector_env
-from jaxvis.replay.her import parse_her
+from jaxvis.replay.her import HER_NAMES, parse_her
 from jaxvis.training.seeds import SEED_PATHS
+from jaxvis.training.updates import UPDATE_LOOPS
+from jaxvis.validation import check_choice, check_int, reject
 
 AgentConfig = SACConfig | PPOConfig | IPGConfig
 
 ALGOS = ("sac", "ppo", "ipg")
 AGENT_CONFIGS: dict[str, type] = {"sac": SACConfig, "ppo": PPOConfig, "ipg": IPGConfig}
-# HER goal choice (paper Sec. III-F); the '-F' variants measure goal distance on the torso's
-# features instead of pixels.
-HER_MODES = ("none", "success", "final", "future", "success-F", "final-F", "future-F")
-UPDATE_LOOPS = ("auto", "scan", "host")
 PRESETS = ("code", "paper-table")
 ENV_ALIASES = {
     "kuka": "jaxvis/KukaDiverseObject-v0",
@@ -83,32 +82,29 @@ RUN_OPTIONS = (
 )
 
 
-def _fail(name: str, value: Any, allowed: str) -> NoReturn:
-    raise ValueError(f"RunConfig.{name}={value!r} is not allowed; allowed: {allowed}")
-
-
-def _check_int(name: str, value: Any, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        _fail(name, value, f"int >= {minimum}")
-
-
-def _check_choice(name: str, value: Any, allowed: tuple) -> None:
-    if value not in allowed:
-        _fail(name, value, f"one of {allowed}")
+_fail = partial(reject, "RunConfig")
+_check_int = partial(check_int, "RunConfig")
+_check_choice = partial(check_choice, "RunConfig")
 
 
 @dataclass(frozen=True, kw_only=True)
 class RunConfig:
-    """One training run: S seeds x E envs in one process (SPEC §6)."""
+    """One training run: S seeds x E envs in one process (defaults: the paper's protocol)."""
 
     algo: str = "ipg"  # 'sac' | 'ppo' | 'ipg'
-    her: str = "none"  # HER goal choice, one of HER_MODES; off-policy replay only (not PPO)
+    # HER goal choice (paper Sec. III-F), one of replay.her.HER_NAMES; off-policy replay only
+    # (not PPO). The '-F' variants use feature distance: the distance between the torso's
+    # features of the goal and the next observation, not their pixels, decides the
+    # relabelled reward.
+    her: str = "none"
     env: str = "jaxvis/KukaDiverseObject-v0"  # a registered jaxvis env id (aliases resolved)
     seeds: int = 1  # independent seeds, vmapped (or looped) over a leading axis S
     envs_per_seed: int = 1  # training sub-envs per seed, E
     workers: int | None = None  # env worker processes; None = one per sub-env (auto)
-    seasons: int = 35  # seasons to train (SPEC §6: Kuka 35, Racecar 50)
-    season_steps: int = 1024  # env steps per seed per season (SPEC §6), split over E envs
+    seasons: int = 35  # seasons to train (the paper: Kuka 35, Racecar 50)
+    # Env steps per seed per season, split over E envs: the T * E of PPO/IPG's update, which
+    # reads it from the rollout's shape.
+    season_steps: int = 1024
     eval_episodes: int = 50  # deterministic validation episodes per seed after each season
     checkpoint_every: int = 1  # seasons between checkpoints
     seed_path: str = "auto"  # how seeds run: 'vmap', 'sequential', 'auto' (training/seeds.py)
@@ -125,7 +121,7 @@ class RunConfig:
 
     def __post_init__(self) -> None:
         _check_choice("algo", self.algo, ALGOS)
-        _check_choice("her", self.her, HER_MODES)
+        _check_choice("her", self.her, HER_NAMES)
         if self.algo == "ppo" and self.her != "none":
             _fail("her", self.her, "'none' with algo='ppo' (HER relabels a replay buffer)")
         try:
@@ -156,9 +152,10 @@ class RunConfig:
             _fail(
                 "agent", type(self.agent).__name__, f"a {expected.__name__} for algo={self.algo!r}"
             )
-        steps = getattr(self.agent, "season_steps", self.season_steps)
-        if steps != self.season_steps:
-            _fail("agent.season_steps", steps, f"season_steps={self.season_steps}")
+        minibatches = getattr(self.agent, "num_minibatches", 1)  # PPO/IPG split the season
+        if self.season_steps % minibatches:
+            _fail("season_steps", self.season_steps,
+                  f"a multiple of agent.num_minibatches={minibatches}")  # fmt: skip
         batch_name = "replay_batch_size" if self.algo == "ipg" else "batch_size"
         batch = getattr(self.agent, batch_name, None)
         if self.her != "none" and batch % (self.her_k + 1):
@@ -354,20 +351,17 @@ def requested_overrides(options: Mapping[str, Any]) -> dict[str, Any]:
     return merged
 
 
-def implied_overrides(algo: str, her: Any, season_steps: Any, env: Any = None) -> dict[str, Any]:
+def implied_overrides(algo: str, her: Any, env: Any = None) -> dict[str, Any]:
     """Agent settings that follow from run choices (lowest priority): HER -> the networks see
-    the goal; a state-vector env -> the MLP torso; PPO/IPG's update splits ``season_steps``
-    per seed, as the run collects."""
+    the goal; a state-vector env -> the MLP torso."""
     agent: dict[str, Any] = {}
     network: dict[str, Any] = {}
-    if her in HER_MODES and her != "none" and algo != "ppo":
+    if her in HER_NAMES and her != "none" and algo != "ppo":
         network["goal_conditioned"] = True
     if isinstance(env, str) and env in gymnasium.registry and is_vector_env(env):
         network["torso"] = "mlp"
     if network:
         agent["network"] = network
-    if algo in ("ppo", "ipg"):
-        agent["season_steps"] = season_steps
     return {"agent": agent}
 
 
@@ -381,10 +375,9 @@ def build_run_config(options: Mapping[str, Any]) -> RunConfig:
     requested = requested_overrides(options)
     algo = coerce_value("RunConfig.algo", str, requested.get("algo", RunConfig.algo))
     her = requested.get("her", RunConfig.her)
-    steps = requested.get("season_steps", RunConfig.season_steps)
     base = RunConfig(algo=algo, agent=default_agent(algo, options.get("preset") or "code"))
     env = requested.get("env", RunConfig.env)
-    implied = implied_overrides(algo, her, steps, env)
+    implied = implied_overrides(algo, her, env)
     return apply_overrides(base, merge_overrides(implied, requested))
 
 
@@ -414,8 +407,11 @@ def config_from_dict(data: Mapping[str, Any]) -> RunConfig:
     classes = {cls.__name__: (algo, cls) for algo, cls in AGENT_CONFIGS.items()}
     name = agent.pop("class", None)
     if name not in classes:
-        raise ValueError(f"RunConfig.agent.class={name!r} is not allowed; allowed: {list(classes)}")
+        _fail("agent.class", name, str(list(classes)))
     algo, cls = classes[name]
+    # Before PPO/IPG read a season's length from the rollout, their configs had a copy of
+    # RunConfig.season_steps, checked equal to it; config.json files of those runs carry it.
+    agent.pop("season_steps", None)
     base = RunConfig(algo=algo, agent=cls())
     return apply_overrides(base, {**fields, "agent": agent})
 

@@ -25,7 +25,9 @@ TRAIN_STEP_SIZE = 0.3
 
 def reach_ipg_config(num_envs: int, steps: int, epochs: int, replay_batch: int, **network):
     """The IPG settings that learn ImageReach in about a minute: small widths, gamma 0.9,
-    seasons of ``num_envs * steps``; ``network`` overrides NetworkConfig fields."""
+    seasons of ``num_envs * steps`` in 4 minibatches; ``network`` overrides NetworkConfig
+    fields."""
+    assert num_envs * steps % 4 == 0, "the season must split into 4 equal minibatches"
     widths = dict(
         num_q=1,
         conv_filters=(8, 8, 8),
@@ -39,7 +41,6 @@ def reach_ipg_config(num_envs: int, steps: int, epochs: int, replay_batch: int, 
     )
     return IPGConfig(
         network=NetworkConfig(**{**widths, **network}),
-        season_steps=num_envs * steps,
         num_epochs=epochs,
         num_minibatches=4,
         replay_batch_size=replay_batch,

@@ -65,11 +65,10 @@ def make_agent(algo: str, net: str):
         return make_sac(config, obs_space(net), ACTION_SPACE)
     if algo == "ppo":
         network = NetworkConfig(**fields, heads=("actor", "baseline"))
-        config = PPOConfig(network=network, season_steps=T * E, num_epochs=EPOCHS,
-                           num_minibatches=2, **joint)  # fmt: skip
+        config = PPOConfig(network=network, num_epochs=EPOCHS, num_minibatches=2, **joint)
         return make_ppo(config, obs_space(net), ACTION_SPACE)
     network = NetworkConfig(**fields, heads=("actor", "critic", "baseline"), num_q=1)
-    config = IPGConfig(network=network, season_steps=T * E, num_epochs=EPOCHS, num_minibatches=2,
+    config = IPGConfig(network=network, num_epochs=EPOCHS, num_minibatches=2,
                        replay_batch_size=B, **joint)  # fmt: skip
     return make_ipg(config, obs_space(net), ACTION_SPACE)
 

@@ -50,7 +50,6 @@ def small_network(**overrides) -> NetworkConfig:
 def small_config(**overrides) -> IPGConfig:
     fields = dict(
         network=small_network(),
-        season_steps=T * E,
         num_epochs=EPOCHS,
         num_minibatches=2,
         replay_batch_size=REPLAY,
@@ -97,7 +96,8 @@ def make_batch(seed: int = 0) -> IPGBatch:
         ({"gamma": 2.0}, r"IPGConfig.gamma=2.0"),
         ({"joint_step": "yes"}, r"IPGConfig.joint_step='yes' .*True or False"),
         ({"baseline_coef": -1}, r"IPGConfig.baseline_coef=-1 .*a float > 0"),
-        ({"num_minibatches": 3}, r"IPGConfig.season_steps=8"),
+        ({"nu": "0.2"}, r"IPGConfig.nu='0.2' is not allowed; allowed: a float in \[0, 1\]"),
+        ({"control_variate": "no"}, r"IPGConfig.control_variate='no' .*True or False"),
         ({"network": small_network(num_q=2)}, r"IPGConfig.network.num_q=2 .*allowed: 1"),
         ({"network": small_network(heads=("actor", "baseline"))}, r"network.heads"),
         ({"network": small_network(policy="tanh_gaussian")}, r"network.policy"),
@@ -162,6 +162,17 @@ def test_replay_must_have_one_batch_per_epoch():
     batch = IPGBatch(make_transitions(0, (T, E)), make_transitions(1, (EPOCHS + 1, REPLAY)))
     with pytest.raises(AssertionError):
         agent.update(agent.init(jax.random.key(0)), batch, jax.random.key(0))
+
+
+def test_the_season_length_comes_from_the_rollout():
+    agent = default_agent()
+    state, replay = agent.init(jax.random.key(0)), make_transitions(1, (EPOCHS, REPLAY))
+    update = jax.jit(agent.update)
+    season = make_transitions(0, (2 * T, E))
+    new, metrics = update(state, IPGBatch(season, replay), jax.random.key(0))
+    assert leaves_differ(state.params, new.params) and np.isfinite(metrics["critic/loss"])
+    with pytest.raises(ValueError, match=r"T \* E = 3 steps, not divisible by num_minibatches=2"):
+        update(state, IPGBatch(make_transitions(0, (3, 1)), replay), jax.random.key(0))
 
 
 def test_same_key_same_state_different_key_different_state():

@@ -37,9 +37,7 @@ def small_network(**overrides) -> NetworkConfig:
 
 
 def small_config(**overrides) -> PPOConfig:
-    fields = dict(
-        network=small_network(), season_steps=T * E, num_epochs=2, num_minibatches=2, gamma=0.9
-    )
+    fields = dict(network=small_network(), num_epochs=2, num_minibatches=2, gamma=0.9)
     return PPOConfig(**{**fields, **overrides})
 
 
@@ -75,7 +73,7 @@ def make_rollout(seed: int = 0, steps: int = T, envs: int = E) -> Transition:
 @pytest.mark.parametrize(
     ("overrides", "match"),
     [
-        ({"gamma": 1.5}, r"PPOConfig.gamma=1.5 is not allowed; allowed: a float in \[0, 1\]"),
+        ({"gamma": 1.5}, r"PPOConfig.gamma=1.5 is not allowed; allowed: a float in \(0, 1\)"),
         ({"gae_lambda": -0.1}, r"PPOConfig.gae_lambda=-0.1"),
         ({"learning_rate": 0.0}, r"PPOConfig.learning_rate=0.0"),
         ({"clip_epsilon": -0.2}, r"PPOConfig.clip_epsilon=-0.2"),
@@ -83,7 +81,7 @@ def make_rollout(seed: int = 0, steps: int = T, envs: int = E) -> Transition:
         ({"joint_step": 1}, r"PPOConfig.joint_step=1 is not allowed; allowed: True or False"),
         ({"baseline_coef": 0.0}, r"PPOConfig.baseline_coef=0.0 .*a float > 0"),
         ({"num_epochs": 0}, r"PPOConfig.num_epochs=0 .*an int >= 1"),
-        ({"num_minibatches": 3}, r"PPOConfig.season_steps=8 .*multiple of num_minibatches=3"),
+        ({"per_dimension_ratio": 1}, r"PPOConfig.per_dimension_ratio=1 .*True or False"),
         ({"network": small_network(policy="tanh_gaussian")}, r"network.policy='tanh_gaussian'"),
         ({"network": small_network(heads=("actor",))}, r"network.heads=\('actor',\)"),
         ({"network": small_network(norm="batch")}, r"network.norm='batch'"),
@@ -97,7 +95,8 @@ def test_config_rejects_bad_values(overrides, match):
 def test_defaults_and_paper_table():
     config = PPOConfig()
     assert (config.gamma, config.learning_rate, config.gae_lambda) == (0.993, 2e-4, 0.7)
-    assert (config.season_steps, config.num_epochs, config.num_minibatches) == (1024, 20, 8)
+    assert (config.num_epochs, config.num_minibatches) == (20, 8)
+    assert not hasattr(config, "season_steps")  # the run's; the update reads T * E
     assert (config.clip_epsilon, config.entropy_coef, config.adam_eps) == (0.2, 0.0, 1e-7)
     assert (config.joint_step, config.baseline_coef) == (False, 0.5)  # the original's two steps
     assert config.network.heads == ("actor", "baseline")
@@ -125,6 +124,14 @@ def test_minibatches_must_divide_the_season():
         agent.update(
             agent.init(jax.random.key(0)), make_rollout(steps=3, envs=1), jax.random.key(0)
         )
+
+
+def test_the_season_length_comes_from_the_rollout():
+    agent = default_agent()
+    state, update = agent.init(jax.random.key(0)), jitted_update(agent)
+    for steps, envs in ((T, E), (2 * T, E), (T, 1)):
+        new, metrics = update(state, make_rollout(steps=steps, envs=envs), jax.random.key(1))
+        assert leaves_differ(state.params, new.params) and np.isfinite(metrics["baseline/loss"])
 
 
 def test_minibatch_indices_are_a_permutation():
@@ -386,7 +393,6 @@ def test_ppo_learns_image_reach(joint_step):
     )
     config = PPOConfig(
         network=network,
-        season_steps=REACH_ENVS * REACH_STEPS,
         num_epochs=4,
         num_minibatches=4,
         learning_rate=1e-3,

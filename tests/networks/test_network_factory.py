@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from jaxvis.networks import NetworkConfig, gaussian_log_prob, make_networks
+from jaxvis.networks.goal import make_agent_networks, pair
 
 ACTION_DIM = 3
 
@@ -32,10 +33,13 @@ def _jit_init(nets):
 
 @functools.cache
 def _build(**overrides):
-    """Networks, params, obs and a zero action for a config; cached because compiling
-    ``init`` dominates the run time of these tests on CPU."""
-    nets = make_networks(NetworkConfig(**overrides), ACTION_DIM)
+    """Networks (as the agents build them), params, obs and a zero action for a config; obs
+    are (state, goal) pairs ``[2, 2, ...]`` when goal-conditioned (goal: seed 5). Cached
+    because compiling ``init`` dominates the run time of these tests on CPU."""
+    nets = make_agent_networks(NetworkConfig(**overrides), ACTION_DIM)
     obs = _obs(nets.config.frame_stack)
+    if nets.config.goal_conditioned:
+        obs = pair(obs, _obs(nets.config.frame_stack, seed=5), nets.config.obs_rank)
     action = jnp.zeros((2, ACTION_DIM))
     return nets, _jit_init(nets)(jax.random.key(0), obs, action), obs, action
 
@@ -134,35 +138,37 @@ def test_sac_log_std_is_clamped_to_the_usual_range(policy, bounds):
 
 
 def test_goal_goes_through_the_same_torso():
-    goal, other_goal = _obs(seed=5), _obs(seed=6)
-    nets, params, obs, action = _build(attention="bahdanau", arch=1, goal_conditioned=True)
+    nets, params, pairs, action = _build(attention="bahdanau", arch=1, goal_conditioned=True)
     assert params["actor"]["mlp"]["dense_0"]["kernel"].shape == (128, 128)
     assert params["critic"]["q"]["state"]["dense_0"]["kernel"].shape == (2, 128, 32)
-    f_s, f_g = nets.features(params, obs), nets.features(params, goal)
-    mean, _ = nets.actor(params, obs, goal)
-    np.testing.assert_allclose(mean, nets.actor_apply(params, f_s, f_g)[0], rtol=1e-6)
-    q_goal, q_other = nets.q(params, obs, action, goal), nets.q(params, obs, action, other_goal)
-    assert not np.allclose(q_goal, q_other)
-    with pytest.raises(ValueError, match="goal-conditioned"):
-        nets.actor(params, obs)
+    obs, goal = pairs[:, 0], pairs[:, 1]
+    f_s, f_g = nets.state_features(params, obs), nets.state_features(params, goal)
+    mean, _ = nets.actor(params, pairs)
+    want = nets.actor_apply(params, jnp.concatenate([f_s, f_g], axis=-1))[0]
+    # One stacked torso call for both halves vs two calls: float32 rounding differs (~1e-8).
+    np.testing.assert_allclose(mean, want, rtol=1e-5, atol=1e-6)
+    other = pair(obs, _obs(seed=6), nets.obs_rank)
+    assert not np.allclose(nets.q(params, pairs, action), nets.q(params, other, action))
+    with pytest.raises(ValueError, match="make_agent_networks"):
+        make_networks(nets.config, ACTION_DIM)
 
 
 def test_original_critics_ignore_the_goal():
-    goal = _obs(seed=5)
-    nets, params, obs, action = _build(goal_conditioned=True, critic_sees_goal=False)
+    nets, params, pairs, action = _build(goal_conditioned=True, critic_sees_goal=False)
     assert params["baseline"]["mlp"]["dense_0"]["kernel"].shape == (64, 128)
-    np.testing.assert_array_equal(nets.q(params, obs, action, goal), nets.q(params, obs, action))
-    np.testing.assert_array_equal(nets.value(params, obs, goal), nets.value(params, obs))
+    other = pair(pairs[:, 0], _obs(seed=6), nets.obs_rank)
+    np.testing.assert_array_equal(nets.q(params, pairs, action), nets.q(params, other, action))
+    np.testing.assert_array_equal(nets.value(params, pairs), nets.value(params, other))
+    assert not np.allclose(nets.actor(params, pairs)[0], nets.actor(params, other)[0])
 
 
-def _all_heads_loss(nets, params, obs, action, goal):
+def _all_heads_loss(nets, params, obs, action):
     """A simple loss that touches every head and the shared torso (once per image batch)."""
-    f_s = nets.features(params, obs, train=True)
-    f_g = None if goal is None else nets.features(params, goal, train=True)
-    mean, log_std = nets.actor_apply(params, f_s, f_g)
+    f = nets.features(params, obs, train=True)
+    mean, log_std = nets.actor_apply(params, f)
     loss = -gaussian_log_prob(action + 0.1, mean, log_std).mean()
-    loss = loss + jnp.square(nets.q_apply(params, f_s, action, f_g) - 1.0).mean()
-    return loss + jnp.square(nets.value_apply(params, f_s, f_g) - 1.0).mean()
+    loss = loss + jnp.square(nets.q_apply(params, f, action) - 1.0).mean()
+    return loss + jnp.square(nets.value_apply(params, f) - 1.0).mean()
 
 
 GRAD_CONFIGS = [
@@ -177,9 +183,8 @@ GRAD_CONFIGS = [
 def test_every_parameter_gets_a_gradient(overrides):
     nets, params, obs, action = _build(**overrides)
     action = action + jnp.array([0.2, -0.3, 0.5])
-    goal = _obs(nets.config.frame_stack, seed=4) if nets.config.goal_conditioned else None
     grad_fn = jax.jit(jax.grad(_all_heads_loss, argnums=1), static_argnums=0)
-    grads = grad_fn(nets, params, obs, action, goal)
+    grads = grad_fn(nets, params, obs, action)
     mask = nets.trainable_mask(params)
     flat = jax.tree_util.tree_leaves_with_path(grads)
     assert len(flat) == len(jax.tree.leaves(params))
@@ -212,9 +217,9 @@ def test_jit_and_vmap_over_seeds_equal_a_loop():
 
 
 def test_attention_scores_are_retrievable():
-    nets, params, obs, _ = _build(attention="bahdanau", arch=1, goal_conditioned=True)
-    scores = jax.jit(nets.attention_scores)(params, obs)
-    assert [s.shape for s in scores] == [(2, 24, 24, 24), (2, 12, 12, 12), (2, 6, 6, 6)]
+    nets, params, pairs, _ = _build(attention="bahdanau", arch=1, goal_conditioned=True)
+    scores = jax.jit(nets.attention_scores)(params, pairs)  # both images of each pair
+    assert [s.shape for s in scores] == [(2, 2, 24, 24, 24), (2, 2, 12, 12, 12), (2, 2, 6, 6, 6)]
     for s in scores:
         np.testing.assert_allclose(s.sum(-1), 1.0, rtol=1e-5)
     nets, params, obs, _ = _build(**GRAD_CONFIGS[2])

@@ -127,7 +127,7 @@ def test_help_names_every_choice(capsys):
     text = " ".join(capsys.readouterr().out.split())
     for choice in (
         "{sac,ppo,ipg}",
-        "{none,success,final,future,success-F,final-F,future-F}",
+        "{none,future,final,success,future-F,final-F,success-F}",  # replay.her.HER_NAMES
         "{none,luong,bahdanau}",
         "{0,1,2,3}",
         "{auto,vmap,sequential}",

@@ -2,12 +2,16 @@
 
 import dataclasses
 import json
+from pathlib import Path
 
 import pytest
 
+import jaxvis.training.config as config_module
 from jaxvis.agents.ipg.config import IPGConfig
 from jaxvis.agents.ppo.config import PPOConfig
 from jaxvis.agents.sac.config import SACConfig
+from jaxvis.replay.her import HER_NAMES
+from jaxvis.training import cli
 from jaxvis.training.config import (
     CONFIG_FILENAME,
     ENV_ALIASES,
@@ -24,6 +28,9 @@ from jaxvis.training.config import (
     read_config,
     write_config,
 )
+from jaxvis.training.updates import UPDATE_LOOPS
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_defaults_are_ipg_on_kuka_with_the_spec_protocol():
@@ -57,7 +64,7 @@ def test_defaults_are_ipg_on_kuka_with_the_spec_protocol():
         ({"seed_path": "pmap"}, "RunConfig.seed_path='pmap'"),
         ({"update_loop": "while"}, "RunConfig.update_loop='while'"),
         ({"agent": SACConfig()}, "RunConfig.agent='SACConfig'"),
-        ({"season_steps": 512}, "RunConfig.agent.season_steps=1024"),
+        ({"season_steps": 1020}, "RunConfig.season_steps=1020"),
         ({"envs_per_seed": 3}, "RunConfig.season_steps=1024"),
     ],
 )
@@ -201,19 +208,27 @@ def test_every_alias_resolves(alias):
     assert build_run_config({"env": alias}).env == ENV_ALIASES[alias]
 
 
-def test_agent_season_steps_follow_the_run_for_on_policy_algos():
-    assert build_run_config({"algo": "ipg", "season_steps": 512}).agent.season_steps == 512
+def test_season_steps_is_the_runs_and_splits_into_the_agents_minibatches():
     config = build_run_config({"algo": "ppo", "set": ["season_steps=256"]})
-    assert config.season_steps == config.agent.season_steps == 256
+    assert config.season_steps == 256 and not hasattr(config.agent, "season_steps")
+    message = r"RunConfig\.season_steps=260 .*allowed: a multiple of agent\.num_minibatches=8"
+    for algo in ("ppo", "ipg"):
+        with pytest.raises(ValueError, match=message):
+            build_run_config({"algo": algo, "season_steps": 260})
+    assert build_run_config({"algo": "ipg", "set": ["season_steps=260", "agent.num_minibatches=4"]})
+    assert build_run_config({"algo": "sac", "season_steps": 260}).season_steps == 260
+    with pytest.raises(ValueError, match=r"unknown key 'RunConfig\.agent\.season_steps'"):
+        build_run_config({"set": ["agent.season_steps=512"]})
 
 
 def test_implied_overrides():
-    assert implied_overrides("ipg", "future", 512) == {
-        "agent": {"network": {"goal_conditioned": True}, "season_steps": 512}
-    }
-    assert implied_overrides("sac", "none", 512) == {"agent": {}}
+    assert implied_overrides("ipg", "future") == {"agent": {"network": {"goal_conditioned": True}}}
+    assert implied_overrides("sac", "none") == {"agent": {}}
     # PPO + HER is left to RunConfig, whose error names 'her' rather than the network.
-    assert implied_overrides("ppo", "final", 64) == {"agent": {"season_steps": 64}}
+    assert implied_overrides("ppo", "final") == {"agent": {}}
+    assert implied_overrides("ppo", "none", "Pendulum-v1") == {
+        "agent": {"network": {"torso": "mlp"}}
+    }
 
 
 def test_her_turns_on_goal_conditioning_and_vector_envs_the_mlp_torso():
@@ -261,10 +276,10 @@ def test_algo_from_the_file_picks_the_agent_class(tmp_path):
 
 
 def test_explicit_file_value_beats_the_implied_one(tmp_path):
-    file = tmp_path / "steps.yaml"
-    file.write_text("agent:\n  season_steps: 512\n")
-    with pytest.raises(ValueError, match=r"RunConfig\.agent\.season_steps=512"):
-        build_run_config({"config": str(file)})
+    file = tmp_path / "goal.yaml"
+    file.write_text("agent:\n  network:\n    goal_conditioned: false\n")
+    config = build_run_config({"her": "future", "config": str(file)})
+    assert config.her == "future" and not config.agent.network.goal_conditioned
 
 
 @pytest.mark.parametrize(
@@ -316,6 +331,25 @@ def test_config_from_dict_rejects_foreign_dicts():
         config_from_dict({**data, "agent": {**data["agent"], "class": "DQNConfig"}})
     with pytest.raises(ValueError, match="unknown key 'RunConfig.extra'"):
         config_from_dict({**data, "extra": 1})
+
+
+def test_config_json_of_runs_whose_agent_had_season_steps_still_reads(tmp_path):
+    data = config_to_dict(build_run_config({"algo": "ppo", "season_steps": 256}))
+    old = {**data, "agent": {**data["agent"], "season_steps": 256}}
+    assert config_from_dict(old) == config_from_dict(data)
+    run_dir = ROOT / "docs" / "runs" / "kuka_algorithms" / "ppo"
+    assert "season_steps" in json.loads((run_dir / CONFIG_FILENAME).read_text())["agent"]
+    assert read_config(run_dir).season_steps == 256
+
+
+def test_her_modes_and_update_loops_are_defined_once():
+    assert cli.HER_MODES is HER_NAMES and cli.UPDATE_LOOPS is UPDATE_LOOPS
+    assert "HER_MODES" not in vars(config_module) and config_module.UPDATE_LOOPS is UPDATE_LOOPS
+    for name in HER_NAMES:
+        algo = "sac" if name != "none" else "ppo"
+        config = build_run_config({"algo": algo, "her": name})
+        assert config.her == name
+        assert config.agent.network.goal_conditioned == (name != "none")
 
 
 def test_write_and_read_config(tmp_path):

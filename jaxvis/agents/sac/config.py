@@ -1,4 +1,4 @@
-"""SAC hyperparameters (SPEC §4): defaults are the original code's, ``paper_table`` the paper's."""
+"""SAC hyperparameters: defaults are the original code's, ``paper_table`` the paper's."""
 
 from __future__ import annotations
 
@@ -6,8 +6,10 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+from jaxvis.agents.base import check_gamma
 from jaxvis.losses.temperature import default_target_entropy
 from jaxvis.networks import NetworkConfig
+from jaxvis.validation import check_bool, check_choice, check_field, check_int, is_real, reject
 
 SCHEDULES = ("episodes", "ratio")
 
@@ -18,23 +20,7 @@ def default_sac_network() -> NetworkConfig:
 
 
 def _fail(name: str, value: Any, allowed: str) -> None:
-    raise ValueError(f"SACConfig.{name}={value!r} is not allowed; allowed: {allowed}")
-
-
-def _check_int(name: str, value: Any, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        _fail(name, value, f"int >= {minimum}")
-
-
-def _check_open_unit(name: str, value: Any) -> None:
-    """``0 < value < 1`` (gamma, polyak keep-fraction)."""
-    if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 < value < 1.0:
-        _fail(name, value, "a float in (0, 1)")
-
-
-def _check_positive(name: str, value: Any) -> None:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0.0:
-        _fail(name, value, "a float > 0")
+    reject("SACConfig", name, value, allowed)
 
 
 def _check_network(network: Any) -> None:
@@ -53,9 +39,9 @@ def _check_network(network: Any) -> None:
 
 @dataclass(frozen=True, kw_only=True)
 class SACConfig:
-    """Static SAC settings; every number is a field (SPEC §4, original-code-notes §3.3)."""
+    """Static SAC settings; every number of the update is a field."""
 
-    # Feature torso + tanh-Gaussian actor + twin Q heads, sharing one torso (SPEC §4).
+    # Feature torso + tanh-Gaussian actor + twin Q heads, sharing one torso.
     network: NetworkConfig = dataclasses.field(default_factory=default_sac_network)
     gamma: float = 0.993  # discount; the original code (the paper table says 0.995)
     learning_rate: float = 2e-4  # Adam step size of every loss; code (paper table: 0.002)
@@ -64,8 +50,10 @@ class SACConfig:
     replay_capacity: int = 20000  # replay buffer slots; original
     polyak_keep: float = 0.995  # target <- keep * target + (1 - keep) * online; original tau
     initial_alpha: float = 0.2  # temperature at init (fixed value when learn_alpha=False)
-    learn_alpha: bool = True  # learn log_alpha (SPEC); False keeps alpha at initial_alpha
-    # Entropy target of the alpha loss; None means -action_dim (SPEC, Haarnoja et al. 2018b).
+    # Learn log_alpha (docs/protocol.md §9); False keeps alpha at initial_alpha.
+    learn_alpha: bool = True
+    # Entropy target of the alpha loss; None means -action_dim (docs/protocol.md §9,
+    # Haarnoja et al. 2018b).
     target_entropy: float | None = None
     # Whether the actor loss also trains the shared torso. False (default) detaches the
     # features for the actor, the usual image-SAC practice (SAC-AE, DrQ): the torso is shaped
@@ -84,28 +72,30 @@ class SACConfig:
 
     def __post_init__(self) -> None:
         _check_network(self.network)
-        _check_open_unit("gamma", self.gamma)
-        _check_open_unit("polyak_keep", self.polyak_keep)
+        check_gamma("SACConfig", self.gamma)
+        keep = self.polyak_keep
+        check_field("SACConfig", "polyak_keep", keep, is_real(keep) and 0.0 < keep < 1.0,
+                    "a float in (0, 1)")  # fmt: skip
         for name in ("learning_rate", "adam_eps", "initial_alpha", "updates_per_step"):
-            _check_positive(name, getattr(self, name))
+            value = getattr(self, name)
+            check_field("SACConfig", name, value, is_real(value) and value > 0.0, "a float > 0")
         for name in ("batch_size", "replay_capacity", "episodes_per_update", "gradient_steps"):
-            _check_int(name, getattr(self, name), 1)
-        _check_int("warmup_steps", self.warmup_steps, 0)
-        if self.schedule not in SCHEDULES:
-            _fail("schedule", self.schedule, f"one of {SCHEDULES}")
+            check_int("SACConfig", name, getattr(self, name), 1)
+        check_int("SACConfig", "warmup_steps", self.warmup_steps, 0)
+        for name in ("learn_alpha", "actor_trains_torso"):
+            check_bool("SACConfig", name, getattr(self, name))
+        check_choice("SACConfig", "schedule", self.schedule, SCHEDULES)
         if self.batch_size > self.replay_capacity:
             _fail("batch_size", self.batch_size, f"<= replay_capacity={self.replay_capacity}")
         if not self.batch_size <= self.warmup_steps:
             _fail("warmup_steps", self.warmup_steps, f">= batch_size={self.batch_size}")
         entropy = self.target_entropy
-        if entropy is not None and (
-            isinstance(entropy, bool) or not isinstance(entropy, int | float)
-        ):
-            _fail("target_entropy", entropy, "None or a float")
+        check_field("SACConfig", "target_entropy", entropy, entropy is None or is_real(entropy),
+                    "None or a float")  # fmt: skip
 
     @classmethod
     def paper_table(cls, **overrides: Any) -> SACConfig:
-        """The paper table's values (gamma 0.995, lr 0.002; SPEC §4), other fields default."""
+        """The paper table's values (gamma 0.995, lr 0.002), other fields default."""
         return cls(**{"gamma": 0.995, "learning_rate": 0.002, **overrides})
 
     def resolved_target_entropy(self, action_dim: int) -> float:
