@@ -1,15 +1,13 @@
-"""Device-side storage: the frame-deduplicating replay buffer, HER and the season rollout.
+"""Device-side storage: the frame-deduplicating replay buffer and HER.
 
 The buffer's functions are re-exported here (``jaxvis.replay.add`` ...), and so is HER's API
-(:mod:`jaxvis.replay.her`: ``her_sample``, ``HERConfig`` ...); the on-policy season storage
-lives in :mod:`jaxvis.replay.rollout` (``rollout.init``, ``rollout.add`` ...).
+(:mod:`jaxvis.replay.her`: ``her_sample``, ``HERConfig`` ...).
 """
 
-from jaxvis.replay import her, rollout
+from jaxvis.replay import her
 from jaxvis.replay.buffer import (
     DEFAULT_CAPACITY,
     DEFAULT_EXTRA_FRAMES,
-    Buffer,
     BufferState,
     EpisodeInfo,
     add,
@@ -19,7 +17,6 @@ from jaxvis.replay.buffer import (
     episode_slot,
     gather,
     init,
-    make_buffer,
     sample,
     sample_indices,
     sampleable,
@@ -40,17 +37,14 @@ from jaxvis.replay.her import (
     success_add,
     success_init,
 )
-from jaxvis.replay.rollout import RolloutState
 
 __all__ = [
     "DEFAULT_CAPACITY",
     "DEFAULT_EXTRA_FRAMES",
     "HER_NAMES",
-    "Buffer",
     "BufferState",
     "EpisodeInfo",
     "HERConfig",
-    "RolloutState",
     "SuccessStore",
     "add",
     "can_sample",
@@ -63,12 +57,10 @@ __all__ = [
     "her_sample",
     "hindsight_reward",
     "init",
-    "make_buffer",
     "median_neighbour_distance",
     "parse_her",
     "relabel",
     "relabel_reward_rate",
-    "rollout",
     "sample",
     "sample_indices",
     "sampleable",

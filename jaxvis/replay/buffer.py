@@ -39,11 +39,11 @@ Frame-ring sizing: ``N = C + ceil(extra_frames * C) + F``. The last ``C`` adds w
 frames plus one per episode start among them, and the oldest kept transition may reach ``F``
 frames further back (its stack history and own obs frame). So every kept transition whose
 episode start is kept stays sampleable while the kept episodes average at least
-``1 / extra_frames`` steps (4 at the default 0.25; Kuka's average about 8, SPEC's 128 episodes
-per 1024-step season); with shorter episodes the oldest kept transitions become unsampleable a
-little before the transition ring overwrites them. The kept tail of an episode whose first
-transition the ring overwrote is unsampleable too. :func:`size` counts the sampleable ones.
-For 20000 Kuka
+``1 / extra_frames`` steps (4 at the default 0.25; Kuka's average about 8, the original's 128
+episodes per 1024-step season, docs/protocol.md §1); with shorter episodes the oldest kept
+transitions become unsampleable a little before the transition ring overwrites them. The
+kept tail of an episode whose first transition the ring overwrote is unsampleable too.
+:func:`size` counts the sampleable ones. For 20000 Kuka
 transitions (48x48x3, stack 7) the state is about 174 MB, against 1.9 GB for both stacks per
 transition.
 
@@ -54,13 +54,10 @@ episode's count grows). Kept transitions span fewer than ``C`` consecutive episo
 table never aliases. See :class:`EpisodeInfo` for how to reach an episode's later transitions.
 
 All functions are pure and jittable; donate the state in the jitted caller so that ``add``
-updates the frame ring in place. ``make_buffer`` binds the static sizes into a :class:`Buffer`.
+updates the frame ring in place.
 """
 
-import dataclasses
-import functools
 import math
-from collections.abc import Callable
 from typing import NamedTuple
 
 import chex
@@ -464,47 +461,3 @@ def desired_goal(state: BufferState, stream: jax.Array, slot: jax.Array) -> jax.
     slots, _ = _slots(state)
     first = (slot - state.episode_step[stream, slot]) % slots
     return _observations(state, stream, state.obs_frames[stream, first])
-
-
-@dataclasses.dataclass(frozen=True)
-class Buffer:
-    """The buffer functions with their static sizes bound (see :func:`make_buffer`)."""
-
-    init: Callable[[Transition], BufferState]
-    add: Callable[[BufferState, Transition], BufferState]
-    sample: Callable[[BufferState, PRNGKey], Transition]
-    can_sample: Callable[[BufferState], jax.Array]
-
-
-def make_buffer(
-    capacity: int = DEFAULT_CAPACITY,
-    num_envs: int = 1,
-    sample_batch_size: int = 128,
-    min_size: int = 128,
-    extra_frames: float = DEFAULT_EXTRA_FRAMES,
-    frame_stack: int = 1,
-) -> Buffer:
-    """Binds capacity, streams, sample batch size, warm-up size and stack size (``init``'s
-    ``frame_stack``) into a :class:`Buffer`.
-
-    Raises:
-        ValueError: naming the first non-positive or inconsistent size.
-    """
-    _check_sizes(capacity, num_envs, extra_frames)
-    _check_frame_stack(frame_stack)
-    if sample_batch_size < 1:
-        raise ValueError(f"sample_batch_size must be positive, got {sample_batch_size}")
-    if not 1 <= min_size <= capacity:
-        raise ValueError(f"min_size must be in [1, capacity={capacity}], got {min_size}")
-    return Buffer(
-        init=functools.partial(
-            init,
-            capacity=capacity,
-            num_envs=num_envs,
-            extra_frames=extra_frames,
-            frame_stack=frame_stack,
-        ),
-        add=add,
-        sample=functools.partial(sample, batch_size=sample_batch_size),
-        can_sample=functools.partial(can_sample, min_size=min_size),
-    )

@@ -360,34 +360,30 @@ def test_actor_follows_the_critic_on_a_bandit():
 
 
 def make_reach_learner(config: SACConfig, num_envs: int, seed: int):
-    """SAC, replay buffer, collector and a jitted ``train(state, buffer, key, n)`` on ImageReach."""
+    """SAC, collector and a jitted ``train(state, buffer_state, key, n)`` on ImageReach: ``n``
+    replay batches sampled from the buffer, then one ``update_many``."""
     env = make_reach_env(num_envs)
     agent = make_sac(config, env.single_observation_space, env.single_action_space)
-    buffer = replay.make_buffer(
-        capacity=config.replay_capacity,
-        num_envs=num_envs,
-        sample_batch_size=config.batch_size,
-        min_size=config.batch_size,
-    )
 
     @functools.partial(jax.jit, static_argnums=3)
     def train(state, buffer_state, key, num_updates):
         sample_key, update_key = jax.random.split(key)
         keys = jax.random.split(sample_key, num_updates)
-        batches = jax.vmap(buffer.sample, in_axes=(None, 0))(buffer_state, keys)
-        return agent.update_many(state, batches, update_key)
+        sample = functools.partial(replay.sample, buffer_state, batch_size=config.batch_size)
+        return agent.update_many(state, jax.vmap(sample)(keys), update_key)
 
-    return agent, buffer, Collector(env, agent.act, seed=seed), train
+    return agent, Collector(env, agent.act, seed=seed), train
 
 
 def run_reach(config: SACConfig, iterations: int, num_envs: int = 8, steps: int = 4, seed: int = 0):
     """Collect ``steps`` vector steps, add them, run the updates the schedule owes; repeat."""
-    agent, buffer, collector, train = make_reach_learner(config, num_envs, seed)
+    agent, collector, train = make_reach_learner(config, num_envs, seed)
     key, init_key = jax.random.split(jax.random.key(seed))
     state = agent.init(init_key)
     rollout, key = collector.collect(state, key, steps)
-    buffer_state = buffer.init(jax.tree.map(lambda x: x[0, 0], rollout))
-    add, env_steps, done, metrics = jax.jit(buffer.add), 0, 0, {}
+    example = jax.tree.map(lambda x: x[0, 0], rollout)
+    buffer_state = replay.init(example, config.replay_capacity, num_envs)
+    add, env_steps, done, metrics = jax.jit(replay.add), 0, 0, {}
     for _ in range(iterations):
         for t in range(steps):
             buffer_state = add(buffer_state, jax.tree.map(lambda x, t=t: x[t], rollout))
@@ -448,26 +444,22 @@ def run_reach_per_step(config: SACConfig, env, total_steps: int, seed: int = 0):
     """Collect one vector step, add it, then run the updates the schedule owes one jitted
     ``update`` call at a time (on XLA:CPU a scan of CNN updates is ~20x slower than this)."""
     agent = make_sac(config, env.single_observation_space, env.single_action_space)
-    buffer = replay.make_buffer(
-        capacity=config.replay_capacity,
-        num_envs=env.num_envs,
-        sample_batch_size=config.batch_size,
-        min_size=config.batch_size,
-    )
 
     @jax.jit
     def train(state, buffer_state, key):
         sample_key, update_key = jax.random.split(key)
-        return agent.update(state, buffer.sample(buffer_state, sample_key), update_key)
+        batch = replay.sample(buffer_state, sample_key, config.batch_size)
+        return agent.update(state, batch, update_key)
 
-    collector, add = Collector(env, agent.act, seed=seed), jax.jit(buffer.add)
+    collector, add = Collector(env, agent.act, seed=seed), jax.jit(replay.add)
     key, init_key = jax.random.split(jax.random.key(seed))
     state, buffer_state, env_steps, done = agent.init(init_key), None, 0, 0
     while env_steps < total_steps:
         rollout, key = collector.collect(state, key, 1)
         step = jax.tree.map(lambda x: x[0], rollout)
         if buffer_state is None:
-            buffer_state = buffer.init(jax.tree.map(lambda x: x[0], step))
+            example = jax.tree.map(lambda x: x[0], step)
+            buffer_state = replay.init(example, config.replay_capacity, env.num_envs)
         buffer_state = add(buffer_state, step)
         env_steps += env.num_envs
         for _ in range(updates_due(config, env_steps, len(collector.finished), done)):

@@ -25,7 +25,6 @@ from jaxvis.replay import (
     episode_info,
     gather,
     init,
-    make_buffer,
     sample,
     sample_indices,
     sampleable,
@@ -182,9 +181,6 @@ def test_init_rejects_observations_not_shaped_as_the_frame_stack(frame_stack, sh
     got = f"got {np.dtype(dtype)}{shape}"
     with pytest.raises(ValueError, match=re.escape(text) + ".*" + re.escape(got)):
         init(example, capacity=8, frame_stack=frame_stack)
-    buffer = make_buffer(capacity=8, sample_batch_size=2, min_size=2, frame_stack=frame_stack)
-    with pytest.raises(ValueError, match=re.escape(got)):
-        buffer.init(example)
 
 
 @pytest.mark.parametrize("frame_stack", [0, -1, True, 2.0, "3"])
@@ -193,8 +189,6 @@ def test_frame_stack_must_be_an_int_of_at_least_one(frame_stack):
     message = re.escape(f"frame_stack={frame_stack!r} is not allowed; allowed: an int >= 1")
     with pytest.raises(ValueError, match=message):
         init(example, capacity=8, frame_stack=frame_stack)
-    with pytest.raises(ValueError, match=message):
-        make_buffer(capacity=8, sample_batch_size=2, min_size=2, frame_stack=frame_stack)
 
 
 def test_frames_are_stored_once():
@@ -362,15 +356,14 @@ def test_can_sample_threshold():
 
 def test_jitted_buffer_traces_once():
     rows = _rows(num_envs=2, num_steps=4, stack=3)
-    buffer = make_buffer(capacity=6, num_envs=2, sample_batch_size=4, min_size=2, frame_stack=3)
 
     @jax.jit
     @chex.assert_max_traces(n=1)
     def step(state, row, key):
-        state = buffer.add(state, row)
-        return state, buffer.sample(state, key), buffer.can_sample(state)
+        state = add(state, row)
+        return state, sample(state, key, batch_size=4), can_sample(state, min_size=2)
 
-    state = buffer.init(_example(rows[0]))
+    state = init(_example(rows[0]), capacity=6, num_envs=2, frame_stack=3)
     for row, key in zip(rows, jax.random.split(jax.random.key(3), len(rows)), strict=True):
         state, batch, ready = step(state, row, key)
     assert bool(ready)
@@ -423,11 +416,6 @@ def test_init_rejects_batched_example_and_add_rejects_wrong_env_count():
     state = init(_example(row), capacity=8, num_envs=3, frame_stack=3)
     with pytest.raises(AssertionError):
         add(state, row)
-
-
-def test_make_buffer_validates():
-    with pytest.raises(ValueError, match="min_size"):
-        make_buffer(capacity=4, sample_batch_size=2, min_size=5)
 
 
 @pytest.mark.parametrize("stack", [1, 3])
