@@ -3,11 +3,12 @@ the sequential path, and 5 separate per-seed calls, side by side in one run.
 
 One "update" is what the host calls once per schedule tick: SAC's ``update_many`` over
 ``--sac-steps`` replay batches of 128 (the original does 20 gradient steps), and for PPO and
-IPG one season of 1024 steps with ``--epochs`` epochs of 8 minibatches (20 in the SPEC).
-Fewer steps and epochs keep the run short and scale every row of an algorithm alike. Every
-row goes through ``jaxvis.training.updates.make_update`` with ``--loop`` (default ``auto``:
-the host-driven epoch loop on the CPU, one scanned call elsewhere). The 5 separate calls and
-the sequential path are timed in alternation; "paired" is the median of their per-rep ratios.
+IPG one season of 1024 steps with ``--epochs`` epochs of 8 minibatches (20 in the paper's
+protocol, docs/protocol.md §7). Fewer steps and epochs keep the run short and scale every row
+of an algorithm alike. Every row goes through ``jaxvis.training.updates.make_update`` with
+``--loop`` (default ``auto``: the host-driven epoch loop on the CPU, one scanned call
+elsewhere). The 5 separate calls and the sequential path are timed in alternation; "paired"
+is the median of their per-rep ratios.
 
     python benchmarks/update_throughput.py --reps 1     # a few minutes on 2 cores
     python benchmarks/update_throughput.py --sac-steps 20 --epochs 20 --reps 3   # full size

@@ -2,7 +2,7 @@
 
 - ``state``: any pytree of jax/numpy arrays, typed PRNG keys included (orbax stores their
   key data and impl), saved with ``StandardSave`` and restored into a target pytree of
-  arrays or ``jax.ShapeDtypeStruct`` (``jax.eval_shape`` of the init; DESIGN §7);
+  arrays or ``jax.ShapeDtypeStruct`` (``jax.eval_shape`` of the init; docs/protocol.md §4);
 - ``meta``: a JSON dict of counters plus ``format_version``, checked on restore.
 
 Saves are asynchronous: ``save`` returns once the arrays are copied off the device, and a step

@@ -1,7 +1,8 @@
 """Host-side metric writers: ``metrics.csv``, TensorBoard event files and a console line.
 
-Metrics leave the device once per season shaped ``[S]`` (one value per seed; DESIGN §7) and
-each writer emits one row or scalar per seed. Nothing here is called inside jit.
+Metrics leave the device once per season shaped ``[S]`` (one value per seed) and each writer
+emits one row or scalar per seed (the columns: docs/protocol.md §5). Nothing here is called
+inside jit.
 """
 
 from __future__ import annotations

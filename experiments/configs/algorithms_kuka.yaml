@@ -1,5 +1,6 @@
 # Paper Fig. 4: SAC, PPO, IPG, IPG+HER and IPG+HER+attention on KukaDiverseObject grasping.
-# Paper protocol: 35 seasons of 1024 steps, 50 validation episodes; SPEC asks for >= 5 seeds.
+# Paper protocol: 35 seasons of 1024 steps, 50 validation episodes, at least 5 seeds
+# (docs/protocol.md §17).
 name: algorithms-kuka
 description: algorithm comparison on Kuka grasping (paper Fig. 4)
 base: {env: kuka, seeds: 5, seasons: 35, season_steps: 1024, eval_episodes: 50}

@@ -8,9 +8,9 @@ most ``ceil(1 / step_size)`` = 7 steps by default, well within the 20-step limit
 random actions succeed in about 8 % of episodes.
 
 ``goal_cue=True`` (id ``jaxvis/ImageReachGoal-v0``) makes the paper's HER goal meaningful here:
-HER takes an episode's initial observation as its desired goal (SPEC §5), so the reset
-observation shows the dot already on the target, i.e. the goal image, while the dot's real
-start stays hidden until the first step's observation. The first action is thus taken
+HER takes an episode's initial observation as its desired goal (docs/protocol.md §10), so
+the reset observation shows the dot already on the target, i.e. the goal image, while the
+dot's real start stays hidden until the first step's observation. The first action is thus taken
 without seeing the dot; everything else is unchanged.
 """
 

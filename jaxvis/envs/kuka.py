@@ -1,4 +1,6 @@
-"""Gymnasium port of pybullet's KukaDiverseObject grasping env (paper Fig. 1a, SPEC §1).
+"""Gymnasium port of pybullet's KukaDiverseObject grasping env (paper Fig. 1a).
+
+The env as jaxvis trains on it is described in docs/protocol.md §15.
 
 Behaviour follows ``pybullet_envs/bullet/kuka_diverse_object_gym_env.py`` with the paper's
 settings (continuous actions, height hack, 20 steps, 5 objects, camera randomisation 0), but
@@ -37,7 +39,7 @@ GRASP_LIFT_STEPS = 500
 LIFTED_HEIGHT = 0.2  # an object whose base is above this (m) counts as grasped
 GRASP_TRIGGER_HEIGHT = 0.1  # end-effector z (m) at which the automatic grasp starts
 
-# Observation camera (SPEC §1; camera randomisation 0).
+# Observation camera (docs/protocol.md §15; camera randomisation 0).
 CAMERA_LOOK_AT = (0.23, 0.2, 0.54)
 CAMERA_DISTANCE, CAMERA_YAW, CAMERA_PITCH, CAMERA_FOV = 1.0, 245.0, -56.0, 20.0
 CAMERA_NEAR, CAMERA_FAR = 0.01, 10.0

@@ -19,7 +19,7 @@ ENV_SPECS: dict[str, tuple[str, dict]] = {
     # Twice the step: random play succeeds in 22 % of episodes instead of 9.5 %, so a short
     # run shows learning (README's 5-minute check; the learning tests train at this step).
     "jaxvis/ImageReachEasy-v0": ("jaxvis.envs.image_reach:ImageReachEnv", {"step_size": 0.3}),
-    # The reset observation is the goal image, the desired goal HER takes (SPEC §5).
+    # The reset observation is the goal image, the desired goal HER takes (docs/protocol.md §10).
     "jaxvis/ImageReachGoal-v0": ("jaxvis.envs.image_reach:ImageReachEnv", {"goal_cue": True}),
 }
 

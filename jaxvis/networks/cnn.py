@@ -1,6 +1,6 @@
 """The shared feature network (torso): conv blocks -> optional attention -> norm -> MLP.
 
-Paper Sec. III-C/D and SPEC section 2. One block is
+Paper Sec. III-C/D and docs/protocol.md §11. One block is
 
     Conv 5x5 stride 2 SAME + ReLU -> [attention + arch combine] -> norm -> [2x2 max-pool]
 

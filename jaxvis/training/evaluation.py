@@ -1,4 +1,4 @@
-"""Validation: deterministic-policy episodes on separate evaluation envs (SPEC §6).
+"""Validation: deterministic-policy episodes on separate evaluation envs (docs/protocol.md §3).
 
 The evaluation vector env has its own ``S * E`` sub-envs, reset with a seed derived from the
 season, so validation never touches the training envs mid-episode and is reproducible on

@@ -1,6 +1,7 @@
 """Sweeps: a YAML grid over ``experiments/run.py``'s options, expanded into runs, each one
-process with its seeds batched inside (DESIGN §5), run locally one after another or as Ray
-tasks, with bookkeeping that lets a re-run skip finished points and resume unfinished ones.
+process with its seeds batched inside (docs/protocol.md §17), run locally one after another
+or as Ray tasks, with bookkeeping that lets a re-run skip finished points and resume
+unfinished ones.
 
 A sweep file (``experiments/configs/*.yaml``)::
 

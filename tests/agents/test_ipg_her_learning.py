@@ -1,9 +1,9 @@
 """IPG+HER learns the cheap image task where HER's desired goal means something.
 
 On ``jaxvis/ImageReachGoal-v0`` the reset observation shows the dot on the target, so the
-paper's desired goal (the episode's initial observation, SPEC §5) is the goal image. The test
-drives the harness's own pieces (``Collector`` with goal pairs, ``IPGLearner`` with HER
-``future`` batches, ``evaluate``) without the CSV/checkpoint shell of ``Trainer``.
+paper's desired goal (the episode's initial observation, docs/protocol.md §10) is the goal
+image. The test drives the harness's own pieces (``Collector`` with goal pairs, ``IPGLearner``
+with HER ``future`` batches, ``evaluate``) without the CSV/checkpoint shell of ``Trainer``.
 """
 
 from __future__ import annotations

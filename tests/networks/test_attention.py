@@ -1,4 +1,4 @@
-"""Attention scores against an independent NumPy evaluation of the SPEC section 2 formulas."""
+"""Attention scores against an independent NumPy evaluation of docs/protocol.md §12's formulas."""
 
 import jax
 import jax.numpy as jnp

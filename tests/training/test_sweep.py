@@ -59,7 +59,8 @@ def test_every_shipped_config_loads_and_expands():
         assert sweep.points, path
         assert len({p.name for p in sweep.points}) == len(sweep.points)
         for point in sweep.points:
-            assert point.config.seeds >= 5, (path, point.name)  # SPEC §6: at least 5 seeds
+            # At least 5 seeds, as the paper (docs/protocol.md §17).
+            assert point.config.seeds >= 5, (path, point.name)
 
 
 def test_the_paper_grids_have_the_papers_points():

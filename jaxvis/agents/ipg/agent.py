@@ -1,4 +1,6 @@
-"""IPG (Gu et al. 2017): PPO's clipped term interpolated with an off-policy DPG term (SPEC §4).
+"""IPG (Gu et al. 2017): PPO's clipped term interpolated with an off-policy DPG term.
+
+The protocol, and where it departs from the original, is docs/protocol.md §8.
 
 One ``update`` consumes an :class:`IPGBatch`: the season ``Transition [T, E]`` (every
 transition of it also went to the replay buffer) and ``num_epochs`` replay batches that the

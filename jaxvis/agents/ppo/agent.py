@@ -1,4 +1,4 @@
-"""PPO: a clipped-Gaussian actor and a V baseline on one shared torso (SPEC §4).
+"""PPO: a clipped-Gaussian actor and a V baseline on one shared torso (docs/protocol.md §7).
 
 One ``update`` consumes one season ``Transition [T, E]``: GAE per env from the baseline
 (advantages normalised over the season, lambda-returns as V targets, both fixed for the
