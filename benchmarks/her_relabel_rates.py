@@ -64,7 +64,7 @@ def main() -> None:
     try:
         state = seed_slice(trainer.restore(), 0)
         fresh = seed_slice(trainer.initial_state(), 0).agent.params
-        season = trainer.counters["season"]
+        season = trainer.counters.season
         rows = [(False, "absolute", h) for h in args.thresholds]
         rows += [(True, "absolute", h) for h in args.thresholds]
         rows += [(True, "median", h) for h in args.median]

@@ -6,9 +6,10 @@ its collection and update, validation excluded) of the last of ``--seasons`` sea
 first season's compilation is left out. The trainer's ``update_s`` splits that time: seconds of
 gradient updates, and the steps/s of the rest (env stepping and acting). The bare env is the
 same number of sub-envs stepped with random actions, lockstep (gymnasium's ``AsyncVectorEnv``)
-and ready-first (``EnvPool``, what the trainer uses for PPO and IPG; SAC updates between
-steps, so it steps in lockstep); "in seasons" is the trainer's own ready-first collection with
-random actions (``season_rate``), which adds the season structure to the ready-first row.
+and ready-first (``EnvPool``, what the trainer uses: PPO and IPG all season, SAC with the
+original schedule between its update bursts); "in seasons" is the trainer's own ready-first
+collection with random actions (``season_rate``), which adds the season structure to the
+ready-first row.
 ``ppo-joint`` and ``ipg-joint`` are PPO and IPG with ``agent.joint_step=true`` (one Adam step
 per minibatch on the summed actor and baseline losses, as Stable-Baselines3 takes, instead of
 the original's two).

@@ -25,10 +25,12 @@ the end; both wall times include building the envs and the model.
 loss per minibatch, SB3's form with the ``vf_coef=1.0`` used here) against the same SB3 PPO.
 
 SB3 refuses the original SAC schedule (20 gradient steps every 20 finished episodes) with more
-than one env, so the ``sac`` rows need ``--envs 1`` (on both sides).
+than one env, so the ``sac`` rows need ``--envs 1``; ``--jaxvis-envs 2`` gives jaxvis 2 envs
+(stepped ready-first between its bursts) for the same env steps and schedule.
 
     python benchmarks/vs_sb3.py --env kuka --algos ppo,ppo-joint --envs 2 --steps 1024
     python benchmarks/vs_sb3.py --env kuka --algos sac --envs 1 --steps 512
+    python benchmarks/vs_sb3.py --env kuka --algos sac --envs 1 --jaxvis-envs 2 --steps 1024
     python benchmarks/vs_sb3.py --env racecar --algos ppo,sac,sac-per-step --envs 2 --steps 1024
     python benchmarks/vs_sb3.py --learner-only
 """
@@ -55,6 +57,7 @@ from update_throughput import ACTION, BATCH, OBS, SEASON, build, timed
 from update_throughput import transitions as random_transitions
 
 from jaxvis.agents import PPOConfig, SACConfig, make_ppo
+from jaxvis.agents.sac.schedule import owed_updates
 from jaxvis.networks import NetworkConfig
 from jaxvis.training.config import ENV_ALIASES
 from jaxvis.training.updates import make_update
@@ -160,13 +163,31 @@ def jaxvis_sets(algo: str) -> tuple[str, ...]:
     return SAC_SCHEDULES[algo][0] if algo in SAC_SCHEDULES else ()
 
 
-def compare(env_id: str, algo: str, envs: int, steps: int) -> dict[str, float]:
-    """Alternately: jaxvis (1 season of ``steps`` env steps), then SB3 on the same work."""
+def jaxvis_updates(algo: str, row: dict[str, str]) -> int | str:
+    """SAC's gradient steps in a one-season run, from its last metrics row: the schedule's
+    count for its env steps and finished episodes (the trainer runs all it owes by the
+    season's end); '' for PPO."""
+    if algo not in SAC_SCHEDULES:
+        return ""
+    overrides = dict(text.split("=", 1) for text in SAC_SCHEDULES[algo][0])
+    schedule = overrides["agent.schedule"]
+    per_step = float(overrides.get("agent.updates_per_step", 1.0))
+    config = SACConfig(schedule=schedule, updates_per_step=per_step)
+    return owed_updates(config, int(row["env_steps"]), int(row["episodes"]))
+
+
+def compare(
+    env_id: str, algo: str, envs: int, steps: int, jaxvis_envs: int
+) -> dict[str, float | int | str]:
+    """Alternately: jaxvis (1 season of ``steps`` env steps on ``jaxvis_envs`` sub-envs),
+    then SB3 on the same work on ``envs``."""
     base = "sac" if algo in SAC_SCHEDULES else "ppo"
-    ours, rows = train_jaxvis(base, env_id, envs, steps // envs, 1, jaxvis_sets(algo))
+    sets = jaxvis_sets(algo)
+    ours, rows = train_jaxvis(base, env_id, jaxvis_envs, steps // jaxvis_envs, 1, sets)
     theirs, updates = train_sb3(algo, env_id, envs, steps)
     rate = float(rows[-1]["steps_per_s"])
-    return {"jaxvis": ours, "sb3": theirs, "jaxvis_train_rate": rate, "sb3_updates": updates}
+    return {"jaxvis": ours, "sb3": theirs, "jaxvis_train_rate": rate, "sb3_updates": updates,
+            "jaxvis_updates": jaxvis_updates(algo, rows[-1])}  # fmt: skip
 
 
 def learner_row(algo: str, env, rng: np.random.Generator, reps: int) -> tuple[float, float]:
@@ -230,6 +251,9 @@ def main() -> None:
     parser.add_argument("--algos", default="ppo,sac", help="ppo, ppo-joint, sac (original "
                         "schedule), sac-per-step; comma-separated")  # fmt: skip
     parser.add_argument("--envs", type=int, default=2, help="sub-envs on both sides")
+    parser.add_argument("--jaxvis-envs", type=int, default=None,
+                        help="jaxvis's sub-envs, if not --envs (e.g. 2 against SB3's one "
+                        "allowed env for the original SAC schedule)")  # fmt: skip
     parser.add_argument("--steps", type=int, default=1024, help="env steps per run")
     parser.add_argument("--learner-only", action="store_true", help="only the learner table")
     parser.add_argument("--reps", type=int, default=3, help="learner-only repetitions")
@@ -256,18 +280,21 @@ def main() -> None:
         parser.error(f"--algos sac needs --envs 1 (got {args.envs}): SB3 trains on finished "
                      "episodes only with one env")  # fmt: skip
     env_id = ENV_ALIASES.get(args.env, args.env)
-    print(f"{env_id}, {args.envs} envs, {args.steps} env steps per run\n")
+    jaxvis_envs = args.jaxvis_envs or args.envs
+    print(f"{env_id}, jaxvis {jaxvis_envs} envs, SB3 {args.envs}, {args.steps} env steps per "
+          "run\n")  # fmt: skip
     print(
         "| algo | jaxvis wall (s) | SB3 wall (s) | jaxvis steps/s | SB3 steps/s | "
         "jaxvis / SB3 wall | jaxvis training steps/s (no compile, no validation) | "
-        "SB3 updates |"
+        "jaxvis updates | SB3 updates |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for algo in algos:
-        t = compare(env_id, algo, args.envs, args.steps)
+        t = compare(env_id, algo, args.envs, args.steps, jaxvis_envs)
         print(f"| {algo} | {t['jaxvis']:.0f} | {t['sb3']:.0f} | {args.steps / t['jaxvis']:.2f} | "
               f"{args.steps / t['sb3']:.2f} | {t['jaxvis'] / t['sb3']:.2f} | "
-              f"{t['jaxvis_train_rate']:.2f} | {t['sb3_updates']} |", flush=True)  # fmt: skip
+              f"{t['jaxvis_train_rate']:.2f} | {t['jaxvis_updates']} | {t['sb3_updates']} |",
+              flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -11,6 +11,8 @@ Backends (``make_vector_env(..., backend=...)``):
   lockstep gymnasium ``step``, it steps ready-first (``send``/``recv``, as EnvPool's async
   mode): whichever envs are done are handed back at once, so Kuka's 25-fold step-time spread
   (30 ms steps, 0.7 s grasps, 0.4 s resets) does not leave cores idle.
+  With ``workers=1`` it is an ``InProcessPool``: the same interface with every sub-env in
+  this process.
 - ``"gymnasium"``: gymnasium's ``AsyncVectorEnv`` (one process per env, lockstep), or
   ``SyncVectorEnv`` with ``workers=1``; the baseline in ``benchmarks/env_throughput.py``.
 
@@ -40,6 +42,7 @@ __all__ = [
     "BACKENDS",
     "EnvPool",
     "EnvWorkerDied",
+    "InProcessPool",
     "flatten_seeds",
     "make_env",
     "make_vector_env",
@@ -114,7 +117,8 @@ def make_vector_env(
         env_id: a registered gymnasium id.
         num_seeds, envs_per_seed: S and E; sub-envs are ordered seed-major.
         workers: worker processes (default: one per env for "gymnasium", min(envs, cores) for
-            "pool"); 1 gives an in-process ``SyncVectorEnv`` whatever the backend.
+            "pool"); 1 keeps every sub-env in this process (an ``InProcessPool`` for "pool", a
+            ``SyncVectorEnv`` for "gymnasium").
         backend: "pool" or "gymnasium" (see the module docstring).
         env_kwargs: passed to ``gym.make``.
         wrappers: picklable callables ``env -> env`` applied in order (e.g. a frame stack).
@@ -122,11 +126,13 @@ def make_vector_env(
     _check_vector_args(num_seeds, envs_per_seed, workers, backend)
     num_envs = num_seeds * envs_per_seed
     env_fns = [functools.partial(make_env, env_id, env_kwargs, tuple(wrappers))] * num_envs
+    if backend == "pool":
+        if workers == 1:
+            return InProcessPool(env_fns)
+        return EnvPool(env_fns, workers=workers or min(num_envs, mp.cpu_count()))
     if workers == 1:
         return SyncVectorEnv(env_fns, autoreset_mode=AutoresetMode.SAME_STEP)
-    if backend == "gymnasium":
-        return AsyncVectorEnv(env_fns, context="spawn", autoreset_mode=AutoresetMode.SAME_STEP)
-    return EnvPool(env_fns, workers=workers or min(num_envs, mp.cpu_count()))
+    return AsyncVectorEnv(env_fns, context="spawn", autoreset_mode=AutoresetMode.SAME_STEP)
 
 
 def _check_vector_args(num_seeds: int, envs_per_seed: int, workers: int | None, backend: str):
@@ -435,4 +441,40 @@ class EnvPool(VectorEnv):
         for conn in self._conns:
             with contextlib.suppress(OSError):
                 conn.close()
+        self._in_flight[:] = False
+
+
+class InProcessPool(EnvPool):
+    """:class:`EnvPool`'s interface (lockstep and ready-first) with every sub-env in this
+    process: a command runs when it is sent, so ``recv`` returns every result in flight at
+    once. It lets the trainer drive one kind of env whatever the worker count, and is what
+    ``make_vector_env(workers=1)`` gives. A sub-env's exception is raised by the ``send``
+    that runs it."""
+
+    def __init__(self, env_fns: Sequence[EnvFn]) -> None:
+        self.num_envs, self.num_workers = len(env_fns), 0
+        self._envs = [fn() for fn in env_fns]
+        self._results: dict[int, tuple] = {}
+        self._in_flight = np.zeros(self.num_envs, bool)
+        self._closed = False
+        self._init_spaces()
+
+    def _send_one(self, command: str, i: int, data: Any) -> None:
+        if self._in_flight[i]:
+            raise RuntimeError(f"sub-env {i} already has a command in flight")
+        self._results[i] = _serve(self._envs[i], command, data)
+        self._in_flight[i] = True
+
+    def _collect(self, min_results: int) -> dict[int, tuple]:
+        results, self._results = self._results, {}
+        self._in_flight[list(results)] = False
+        return results
+
+    def close_extras(self, **kwargs) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for env in self._envs:
+            env.close()
+        self._results.clear()
         self._in_flight[:] = False

@@ -12,7 +12,9 @@ its seed's collection key ``k_s`` alone. So with a policy that stays fixed durin
 (PPO, IPG), an env's trajectory depends only on its reset seed and its own draws, never on
 which other envs were stepped with it, and :meth:`Collector.collect_ready_first` (each env
 stepped as soon as its last step is done, no lockstep waiting for the slowest) returns the
-very rows of :meth:`Collector.collect`.
+very rows of :meth:`Collector.collect`. A policy that changes during the season (SAC's update
+bursts) changes only between the segments of a :class:`SeasonCollection`, which end on
+per-env limits (episodes finished, steps made), so the same holds segment by segment.
 
 The rows store the action the agent learns from (``extras['stored_action']`` of ``act`` where
 the agent gives one: PPO/IPG's raw Gaussian sample by default), and the env gets it clipped to
@@ -34,9 +36,6 @@ from jaxvis.types import Transition
 
 # act(states [S], obs [S, E, ...], keys [S], env steps [S, E]) -> actions [S, E, A]
 ActFn = Callable[[Any, np.ndarray, jax.Array, np.ndarray], jax.Array]
-# Called after every env step with the rows and episodes so far in this collection; returns
-# the states to act with from then on (SAC updates during the season).
-StepHook = Callable[[list[Transition], "EpisodeStats"], Any]
 
 
 def act_per_env(agent: Any, state: Any, obs: jax.Array, key: jax.Array, steps: jax.Array):
@@ -52,8 +51,9 @@ def act_per_env(agent: Any, state: Any, obs: jax.Array, key: jax.Array, steps: j
 
 
 class GoalTracker:
-    """The desired goal of every sub-env's running episode: its initial observation (SPEC
-    §5). :meth:`pair` builds the (state, goal) observations goal-conditioned agents take."""
+    """The desired goal of every sub-env's running episode: its initial observation
+    (docs/protocol.md §10). :meth:`pair` builds the (state, goal) observations that
+    goal-conditioned agents take."""
 
     def __init__(self, obs: np.ndarray) -> None:
         self.goal = np.array(obs, copy=True)
@@ -111,12 +111,13 @@ class Collector:
         return hasattr(self.env, "recv") and hasattr(self.env, "send_reset")
 
     def collect(
-        self, states: Any, keys: jax.Array, steps: int, seed: int, on_step: StepHook | None = None
+        self, states: Any, keys: jax.Array, steps: int, seed: int
     ) -> tuple[Transition, EpisodeStats]:
-        """Resets the envs with ``seed`` and collects ``steps`` steps per env in lockstep.
+        """Resets the envs with ``seed`` and collects ``steps`` steps per env in lockstep
+        (any gymnasium vector env).
 
         Args:
-            states: agent states ``[S]``; ``on_step`` may replace them after any step.
+            states: agent states ``[S]``.
             keys: the collection's acting keys ``[S]`` (module docstring).
 
         Returns:
@@ -137,36 +138,24 @@ class Collector:
             row, obs, ended = self._step(obs, np.asarray(actions), last=t == steps - 1)
             _count_episodes(row.reward, ended, running, stats)
             rows.append(row)
-            if on_step is not None:
-                states = on_step(rows, stats)
         return stack_rows(rows), stats
+
+    def start_season(
+        self, steps: int, seed: int, on_recv: Callable | None = None
+    ) -> SeasonCollection:
+        """Resets the envs (a pool) with ``seed`` for a season of ``steps`` steps per env,
+        to be collected in segments (:class:`SeasonCollection`)."""
+        return SeasonCollection(self, steps, seed, on_recv)
 
     def collect_ready_first(
         self, states: Any, keys: jax.Array, steps: int, seed: int, on_recv: Callable | None = None
     ) -> tuple[Transition, EpisodeStats]:
-        """:meth:`collect` without lockstep: each env is stepped again as soon as its step
-        is done, until it has made ``steps`` steps (``states`` stay fixed, as PPO and IPG
-        need). Returns exactly :meth:`collect`'s rows and stats (module docstring).
-
-        Args:
-            on_recv: called with the env steps done so far, the episodes finished so far and
-                their summed return after every batch of results (progress, and a place to
-                raise on a stop signal).
-        """
-        streams = _ReadyFirstStreams(self.env, steps, self.goals)
-        self.env.send_reset(seed=seed)
-        while self.env.pending:
-            ready = streams.record(*self.env.recv())
-            if ready.size:
-                policy_obs = unflatten_seeds(streams.policy_obs(), self.num_seeds)
-                env_steps = unflatten_seeds(streams.count, self.num_seeds)
-                actions = flatten_seeds(np.asarray(self.act(states, policy_obs, keys, env_steps)))
-                streams.action[ready] = actions[ready]
-                self.env.send(self.env_action(actions[ready]), ready)
-            if on_recv is not None:
-                on_recv(int(streams.count.sum()), streams.episodes, streams.return_sum)
-        rows, ended = streams.rows(self.num_seeds)
-        return rows, episode_stats(rows.reward, ended)
+        """:meth:`collect` without lockstep: the whole season as one ready-first segment
+        (``states`` stay fixed, as PPO and IPG need). Returns exactly :meth:`collect`'s rows
+        and stats (module docstring)."""
+        season = self.start_season(steps, seed, on_recv)
+        season.run(states, keys, WHOLE_SEASON)
+        return season.finish()
 
     def _step(
         self, obs: np.ndarray, actions: np.ndarray, last: bool
@@ -194,35 +183,120 @@ class Collector:
         return row, new_obs, ended
 
 
-class _ReadyFirstStreams:
-    """Per-env records of a ready-first collection: ``N = S * E`` streams of ``T`` steps."""
+@dataclasses.dataclass(frozen=True)
+class Segment:
+    """How far a :class:`SeasonCollection` steps its envs before the learner may run: each
+    env until it has finished ``episodes[i]`` more episodes of its own (``[S * E]``; None: no
+    episode limit) and made at most ``steps`` more steps (None: no limit), always stopping at
+    the season's ``T``. ``lockstep`` steps every env together (all results back before the
+    next actions); otherwise each env is stepped again as soon as its result is back.
+    Segments end on per-env limits, not on whichever env happens to be fastest, so which
+    steps a segment holds never depends on timing."""
 
-    def __init__(self, env: Any, steps: int, goals: bool) -> None:
+    episodes: np.ndarray | None = None
+    steps: int | None = None
+    lockstep: bool = False
+
+
+WHOLE_SEASON = Segment()
+
+
+class SeasonCollection:
+    """One season of ``N = S * E`` env streams of ``T`` steps, collected in segments
+    (:meth:`run`); the policy may change between segments (SAC's update bursts), never
+    within one. Env ``e``'s action at its step ``t`` has its own key (module docstring), so a
+    stream's rows depend only on its reset seed, its draws and the segments' policies, and
+    ready-first and lockstep segments give the same rows.
+
+    Made by :meth:`Collector.start_season`, which resets the envs with ``seed``.
+
+    Args:
+        collector: its env must be a pool (``EnvPool``/``InProcessPool``).
+        steps: ``T``, the steps each env makes this season.
+        on_recv: called after every batch of results with the env steps done so far (all
+            envs), the episodes finished so far and their summed return (progress, and a
+            place to raise on a stop signal).
+    """
+
+    def __init__(
+        self, collector: Collector, steps: int, seed: int, on_recv: Callable | None = None
+    ) -> None:
+        env = self.env = collector.env
         n, space = env.num_envs, env.single_observation_space
-        self.steps, self.goals = steps, goals
+        self.collector, self.num_seeds, self.goals = collector, collector.num_seeds, collector.goals
+        self.steps, self.on_recv = steps, on_recv
         self.obs = np.zeros((n, *space.shape), space.dtype)  # each env's current obs
         self.goal = np.zeros_like(self.obs)  # its episode's desired goal (first obs)
         self.started = np.zeros(n, bool)  # its reset has come back
+        self.in_flight = np.ones(n, bool)  # a command of it is running (the resets first)
         self.count = np.zeros(n, np.int64)  # steps recorded
+        self.finished = np.zeros(n, np.int64)  # episodes it ended itself (not the season cut)
         self.action = np.zeros((n, *env.single_action_space.shape), np.float32)  # in flight
-        pair = (2,) if goals else ()
+        pair = (2,) if self.goals else ()
         self.record_obs = np.zeros((n, steps, *pair, *space.shape), space.dtype)
         self.record_next = np.zeros_like(self.record_obs)
         self.record_action = np.zeros((n, steps, *self.action.shape[1:]), np.float32)
         self.flags = np.zeros((4, n, steps), np.float32)  # reward, terminated, truncated, ended
         self.running = np.zeros(n)  # return of each env's running episode
         self.episodes, self.return_sum = 0, 0.0  # finished episodes (progress only)
+        self.taken = np.zeros(self.num_seeds, np.int64)  # rows per seed handed out by take_rows
+        self._finished: tuple[Transition, EpisodeStats] | None = None
+        env.send_reset(seed=seed)
+
+    @property
+    def done(self) -> bool:
+        """Whether every env has made its ``T`` steps."""
+        return bool(np.all(self.count == self.steps))
+
+    def steps_by_seed(self) -> np.ndarray:
+        """int ``[S]``, env steps made so far this season (summed over the seed's envs)."""
+        return unflatten_seeds(self.count, self.num_seeds).sum(axis=1)
+
+    def episodes_by_seed(self) -> np.ndarray:
+        """int ``[S]``, episodes the envs ended so far this season (the cut ones excluded)."""
+        return unflatten_seeds(self.finished, self.num_seeds).sum(axis=1)
+
+    def run(self, states: Any, keys: jax.Array, segment: Segment) -> None:
+        """Steps the envs with ``states`` (``[S]``) until ``segment``'s limits; returns when
+        no step is in flight."""
+        step_limit = np.full(len(self.count), self.steps)
+        if segment.steps is not None:
+            step_limit = np.minimum(step_limit, self.count + segment.steps)
+        episode_limit = None if segment.episodes is None else self.finished + segment.episodes
+
+        def owed(ids: Any) -> np.ndarray:
+            ids = np.asarray(ids, np.int64)
+            more = self.count[ids] < step_limit[ids]
+            if episode_limit is not None:
+                more &= self.finished[ids] < episode_limit[ids]
+            return ids[more]
+
+        self._send(states, keys, owed(np.flatnonzero(self.started & ~self.in_flight)))
+        while self.env.pending:
+            results = self.env.recv(self.env.pending if segment.lockstep else 1)
+            self._send(states, keys, owed(self._record(*results)))
+            if self.on_recv is not None:
+                self.on_recv(int(self.count.sum()), self.episodes, self.return_sum)
+
+    def _send(self, states: Any, keys: jax.Array, ready: np.ndarray) -> None:
+        if not ready.size:
+            return
+        obs = np.stack([self.obs, self.goal], axis=1) if self.goals else self.obs
+        policy_obs = unflatten_seeds(obs, self.num_seeds)
+        env_steps = unflatten_seeds(self.count, self.num_seeds)
+        actions = self.collector.act(states, policy_obs, keys, env_steps)
+        actions = flatten_seeds(np.asarray(actions))
+        self.action[ready] = actions[ready]
+        self.in_flight[ready] = True
+        self.env.send(self.collector.env_action(actions[ready]), ready)
 
     def _paired(self, obs: np.ndarray, i: int) -> np.ndarray:
         return np.stack([obs, self.goal[i]]) if self.goals else obs
 
-    def policy_obs(self) -> np.ndarray:
-        """``[N, ...]`` observations (paired with goals) to act on."""
-        return np.stack([self.obs, self.goal], axis=1) if self.goals else self.obs
-
-    def record(self, obs, reward, terminated, truncated, info, env_ids) -> np.ndarray:
-        """Books one ``recv`` batch; returns the env ids that owe more steps."""
+    def _record(self, obs, reward, terminated, truncated, info, env_ids) -> np.ndarray:
+        """Books one ``recv`` batch; returns its env ids."""
         next_obs = next_observations(obs, info)
+        self.in_flight[env_ids] = False
         for k, i in enumerate(env_ids):
             if not self.started[i]:
                 self.started[i] = True
@@ -235,12 +309,13 @@ class _ReadyFirstStreams:
                 ended = terminated[k] or truncated[k]
                 self.flags[:, i, t] = (reward[k], terminated[k], truncated[k] or cut, ended)
                 self.count[i] += 1
+                self.finished[i] += ended
                 self._book_return(i, reward[k], ended)
                 if not ended:
                     self.obs[i] = obs[k]
                     continue
             self.obs[i] = self.goal[i] = obs[k]  # a new episode starts: its goal
-        return np.array([i for i in env_ids if self.count[i] < self.steps], np.int64)
+        return env_ids
 
     def _book_return(self, i: int, reward: float, ended: bool) -> None:
         """Env ``i``'s running return, and the finished episodes' count and summed return."""
@@ -250,22 +325,40 @@ class _ReadyFirstStreams:
             self.return_sum += self.running[i]
             self.running[i] = 0.0
 
-    def rows(self, num_seeds: int) -> tuple[Transition, np.ndarray]:
-        """``Transition [S, T, E, ...]`` and the env's own episode ends ``[S, T, E]``."""
+    def _fields(self) -> tuple[np.ndarray, ...]:
+        """The records ``[N, T, ...]`` in ``Transition``'s field order."""
+        reward, terminated, truncated, _ = self.flags
+        return (self.record_obs, self.record_action, reward, self.record_next,
+                terminated.astype(bool), truncated.astype(bool))  # fmt: skip
+
+    def take_rows(self) -> list[Transition]:
+        """Per seed, the rows ``Transition [T_s, E, ...]`` not taken yet that every env of the
+        seed has made (steps ``[taken_s, min_e count)``): a seed's envs are at different
+        steps after a ready-first segment, and a replay buffer adds rows of all its envs at
+        once, so the leading envs' newest steps wait for the next take."""
+        counts = unflatten_seeds(self.count, self.num_seeds).min(axis=1)
+        fields = [unflatten_seeds(x, self.num_seeds) for x in self._fields()]
+        rows = []
+        for s, (start, stop) in enumerate(zip(self.taken, counts, strict=True)):
+            rows.append(Transition(*(np.swapaxes(x[s, :, start:stop], 0, 1) for x in fields)))
+        self.taken = counts
+        return rows
+
+    def finish(self) -> tuple[Transition, EpisodeStats]:
+        """The season's rows ``Transition [S, T, E, ...]`` and its finished episodes (the
+        cut-short last ones excluded), as :meth:`Collector.collect` returns them."""
+        if not self.done:
+            raise RuntimeError(f"the season is not collected: env steps {self.count.tolist()}")
+        if self._finished is not None:
+            return self._finished
 
         def seed_time_env(x: np.ndarray) -> np.ndarray:  # [N, T, ...] -> [S, T, E, ...]
-            return np.swapaxes(unflatten_seeds(x, num_seeds), 1, 2)
+            return np.swapaxes(unflatten_seeds(x, self.num_seeds), 1, 2)
 
-        reward, terminated, truncated, ended = self.flags
-        rows = Transition(
-            obs=seed_time_env(self.record_obs),
-            action=seed_time_env(self.record_action),
-            reward=seed_time_env(reward),
-            next_obs=seed_time_env(self.record_next),
-            terminated=seed_time_env(terminated.astype(bool)),
-            truncated=seed_time_env(truncated.astype(bool)),
-        )
-        return rows, seed_time_env(ended.astype(bool))
+        rows = Transition(*(seed_time_env(x) for x in self._fields()))
+        ended = seed_time_env(self.flags[3].astype(bool))
+        self._finished = rows, episode_stats(rows.reward, ended)
+        return self._finished
 
 
 def episode_stats(reward: np.ndarray, ended: np.ndarray) -> EpisodeStats:

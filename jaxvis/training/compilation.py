@@ -20,7 +20,9 @@ CACHE_ENV = "JAXVIS_COMPILE_CACHE"
 # Programs that compile faster than this are not worth a disk entry.
 MIN_COMPILE_SECONDS = 0.5
 _BACKEND_COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
+_CACHE_HIT_EVENT = "/jax/compilation_cache/cache_hits"
 _compile_seconds = 0.0
+_cache_hits = 0
 
 
 def default_cache_dir() -> Path | None:
@@ -46,10 +48,22 @@ def _count(event: str, duration: float, **_: object) -> None:
         _compile_seconds += duration
 
 
+def _count_hit(event: str, **_: object) -> None:
+    global _cache_hits
+    if event == _CACHE_HIT_EVENT:
+        _cache_hits += 1
+
+
 jax.monitoring.register_event_duration_secs_listener(_count)
+jax.monitoring.register_event_listener(_count_hit)
 
 
 def compile_seconds() -> float:
     """Seconds of XLA backend compilation in this process so far (a cache hit costs about
     the time to load the program)."""
     return _compile_seconds
+
+
+def cache_hits() -> int:
+    """Programs this process loaded from the persistent cache instead of compiling."""
+    return _cache_hits

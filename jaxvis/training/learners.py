@@ -1,10 +1,20 @@
 """What each algorithm does with a season's data, over seed-stacked states (host shell).
 
-- PPO: the season rollout ``[S, T, E]`` goes to one update.
-- IPG: the season also goes into the replay buffer, then ``num_epochs`` replay batches are
-  sampled and the update gets both (``IPGBatch``).
+The season loop asks its learner for the next segment of collection (``next_segment``), runs
+it, and hands the learner the collection between segments (``between_segments``) and at the
+season's end (``season_update``):
+- PPO: one segment, the whole season ready-first; its rollout ``[S, T, E]`` goes to one
+  update.
+- IPG: the same, and the season also goes into the replay buffer, then ``num_epochs`` replay
+  batches are sampled and the update gets both (``IPGBatch``).
 - SAC: gradient steps run *during* the season as ``jaxvis.agents.sac.schedule`` owes them,
-  per seed; the rows collected since the last tick are flushed into the buffer first.
+  per seed. The original schedule (``'episodes'``) owes a burst after every
+  ``episodes_per_update`` finished episodes, and the policy is fixed in between, so each
+  segment steps ready-first until every env has finished its share of the episodes to the
+  next burst (the seed's count split evenly over its envs, so no race decides which
+  episodes those are); the ``'ratio'`` schedule owes steps after every env step, so its
+  segments are one lockstep step. Before a burst the rows every env of a seed has made go
+  into the buffer (``SeasonCollection.take_rows``).
 
 Replay buffers hold no convolutions, so their functions are always vmapped over seeds (never
 sliced per seed: slicing would copy a seed's whole buffer on every call).
@@ -32,10 +42,52 @@ from jaxvis.replay.her import (
     relabel_reward_rate,
     success_add,
 )
-from jaxvis.training.collect import plain, stack_rows
-from jaxvis.training.seeds import over_seeds, seed_slice
+from jaxvis.training.collect import WHOLE_SEASON, SeasonCollection, Segment, plain
+from jaxvis.training.seeds import over_seeds, seed_slice, stack_seeds
 from jaxvis.training.updates import make_update
 from jaxvis.types import Metrics, Transition
+
+
+@dataclasses.dataclass
+class Counters:
+    """The host's running totals of a run, owned by the trainer and checkpointed with the
+    learner state (:meth:`to_meta`); per-seed values are int/float arrays ``[S]``.
+
+    Attributes:
+        season: seasons finished.
+        env_steps: env steps collected (summed over the seed's envs).
+        episodes: episodes finished (the season-end cuts excluded).
+        sac_updates: SAC gradient steps run.
+        score_sum, val_sum: sums of the seasons' training and validation scores.
+        wall_time: seconds of training so far (all processes of a resumed run).
+    """
+
+    season: int
+    env_steps: np.ndarray
+    episodes: np.ndarray
+    sac_updates: np.ndarray
+    score_sum: np.ndarray
+    val_sum: np.ndarray
+    wall_time: float
+
+    @classmethod
+    def new(cls, num_seeds: int) -> Counters:
+        zeros = np.zeros(num_seeds, np.int64)
+        return cls(0, zeros, zeros, zeros, np.zeros(num_seeds), np.zeros(num_seeds), 0.0)
+
+    def to_meta(self) -> dict[str, Any]:
+        """JSON-ready: numbers and lists."""
+        return {k: v.tolist() if isinstance(v, np.ndarray) else v
+                for k, v in dataclasses.asdict(self).items()}  # fmt: skip
+
+    @classmethod
+    def from_meta(cls, meta: dict[str, Any]) -> Counters:
+        fields = {f.name: f.type for f in dataclasses.fields(cls)}
+        missing = sorted(set(fields) - set(meta))
+        if missing:
+            raise ValueError(f"checkpoint counters lack {missing}; they hold {sorted(meta)}")
+        return cls(**{k: meta[k] if k in ("season", "wall_time") else np.asarray(meta[k])
+                      for k in fields})  # fmt: skip
 
 
 @flax.struct.dataclass
@@ -131,6 +183,51 @@ def store_rows(learner: LearnerState, rows: Transition, her: HERConfig | None) -
     )
 
 
+def replay_buffer(config: Any, example: Transition, num_envs: int) -> replay.BufferState:
+    """An empty replay buffer of one seed: ``config.replay_capacity`` transitions over
+    ``num_envs`` streams, frames stacked as the network stacks them."""
+    return replay.init(
+        example, config.replay_capacity, num_envs, frame_stack=config.network.frame_stack
+    )
+
+
+def store_seed_rows(
+    learner: LearnerState, rows: list[Transition], her: HERConfig | None
+) -> LearnerState:
+    """:func:`store_rows` of per-seed rows ``[T_s, E]``: one call over all seeds when every
+    ``T_s`` is equal, else seed by seed on a copy of the seed's buffer put back (segments
+    leave seeds at different steps; buffers are otherwise never sliced)."""
+    lengths = {len(r.reward) for r in rows}
+    if lengths == {0}:
+        return learner
+    if len(lengths) == 1:
+        return store_rows(learner, _seed_axis_first(stack_seeds(rows)), her)
+    for i, seed_rows in enumerate(rows):
+        if len(seed_rows.reward):
+            one = seed_range(learner, i)
+            one = store_rows(one, _seed_axis_first(jax.tree.map(lambda x: x[None], seed_rows)), her)
+            learner = learner.replace(
+                buffer=_put_seeds(learner.buffer, one.buffer, i),
+                success=_put_seeds(learner.success, one.success, i),
+            )
+    return learner
+
+
+def seed_range(learner: LearnerState, i: int) -> LearnerState:
+    """Seed ``i``'s buffer and success store with their seed axis kept (``[1, ...]``)."""
+    return learner.replace(
+        buffer=jax.tree.map(lambda x: x[i : i + 1], learner.buffer),
+        success=jax.tree.map(lambda x: x[i : i + 1], learner.success),
+    )
+
+
+@partial(jax.jit, static_argnums=2)
+def _put_seeds(tree: Any, sub: Any, start: int) -> Any:
+    """``tree`` with ``sub``'s seeds ``[k, ...]`` written from seed ``start``. Not donated:
+    the trainer may still save the state it had at the season's start (a stop mid-season)."""
+    return jax.tree.map(lambda leaf, x: leaf.at[start : start + x.shape[0]].set(x), tree, sub)
+
+
 def _seed_axis_first(rows: Transition) -> Transition:
     """Host rows ``[S, T, E]`` as device arrays."""
     return jax.tree.map(jnp.asarray, rows)
@@ -151,10 +248,22 @@ class PPOLearner:
     def init_buffer(self, example: Transition, num_envs: int) -> Any:
         return {}
 
+    def next_segment(self, season: SeasonCollection, counters: Counters) -> Segment:
+        """The whole season at once: the policy is fixed until the season update."""
+        return WHOLE_SEASON
+
+    def between_segments(
+        self, learner: LearnerState, season: SeasonCollection, counters: Counters
+    ) -> tuple[LearnerState, np.ndarray]:
+        """Nothing to do within the season; no SAC gradient steps ran (``[S]`` zeros)."""
+        return learner, np.zeros(len(learner.key), np.int64)
+
     def season_update(
-        self, learner: LearnerState, rows: Transition, counters: dict
+        self, learner: LearnerState, season: SeasonCollection, counters: Counters
     ) -> tuple[LearnerState, Metrics]:
+        """One update on the season's rollout ``[S, T, E]``."""
         key, update_key = split_keys(learner.key)
+        rows, _ = season.finish()
         agent, metrics = self.update(learner.agent, _seed_axis_first(rows), update_key)
         check_finite(metrics, np.ones(len(learner.key), bool))
         return learner.replace(agent=agent, key=key), metrics
@@ -164,7 +273,7 @@ class PPOLearner:
 class IPGLearner(PPOLearner):
     """IPG: the season into the replay buffer, then one replay batch per epoch. With HER the
     on-policy part trains on the env-reward season paired with its desired goals, and the
-    replay batches are HER batches (SPEC §5)."""
+    replay batches are HER batches (docs/protocol.md §10)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -174,17 +283,13 @@ class IPGLearner(PPOLearner):
         self.sample = jax.jit(jax.vmap(sample))
 
     def init_buffer(self, example: Transition, num_envs: int) -> replay.BufferState:
-        return replay.init(
-            example,
-            self.agent.config.replay_capacity,
-            num_envs,
-            frame_stack=self.agent.config.network.frame_stack,
-        )
+        return replay_buffer(self.agent.config, example, num_envs)
 
     def season_update(
-        self, learner: LearnerState, rows: Transition, counters: dict
+        self, learner: LearnerState, season: SeasonCollection, counters: Counters
     ) -> tuple[LearnerState, Metrics]:
-        rollout = _seed_axis_first(rows)
+        """The season into the replay buffers, then one update on it and the replay batches."""
+        rollout = _seed_axis_first(season.finish()[0])
         learner = store_rows(learner, rollout, self.her)
         key, sample_key = split_keys(learner.key)
         replay_batches = self.sample(learner.buffer, learner.success, learner.agent.params,
@@ -211,16 +316,15 @@ def her_metrics(her: HERConfig | None, batches: Transition) -> Metrics:
 class SACLearner:
     """SAC: gradient steps during the season, per seed, when the schedule owes them.
 
-    ``counters`` (host, per seed) carries ``env_steps``, ``episodes`` and ``sac_updates``.
-    A tick runs ``max(owed)`` steps; seed ``i`` takes part in its first ``owed[i]`` of them,
-    so every seed follows its own schedule.
+    Between segments, seed ``i`` owes ``updates_due(env_steps_i, episodes_i, sac_updates_i)``
+    steps; a burst runs ``max(owed)`` steps, and seed ``i`` takes part in its first
+    ``owed[i]`` of them, so every seed follows its own schedule.
     """
 
     agent: Any
     seed_path: str
     update_loop: str
     her: HERConfig | None = None
-    updates_during_season = True
 
     def __post_init__(self) -> None:
         self.update = over_seeds(self.agent.update, self.seed_path)
@@ -228,38 +332,51 @@ class SACLearner:
         sample = partial(sample_batches, self.her, self.agent.networks, num=1,
                          batch_size=self.agent.config.batch_size)  # fmt: skip
         self.sample = jax.jit(jax.vmap(sample))
-        self.flushed = 0
-        self.metric_sums: dict[str, np.ndarray] = {}
+        self.metric_sums: dict[str, jax.Array] = {}  # this season's, over its gradient steps
         self.metric_counts = np.zeros(0)
 
     def init_buffer(self, example: Transition, num_envs: int) -> replay.BufferState:
-        return replay.init(
-            example,
-            self.agent.config.replay_capacity,
-            num_envs,
-            frame_stack=self.agent.config.network.frame_stack,
-        )
+        return replay_buffer(self.agent.config, example, num_envs)
 
-    def on_step(self, learner: LearnerState, rows: list[Transition], counters: dict) -> Any:
-        """After each env step: flush and run the owed gradient steps, if any."""
-        if len(rows) == 1:
-            self.flushed, self.metric_sums = 0, {}
-            self.metric_counts = np.zeros(len(counters["env_steps"]))
-        steps = np.asarray(counters["env_steps"]) + len(rows) * _envs(rows)
-        done = zip(steps, counters["episodes_now"], counters["sac_updates"], strict=True)
-        owed = np.array(
-            [updates_due(self.agent.config, int(s), int(e), int(d)) for s, e, d in done]
-        )
+    def next_segment(self, season: SeasonCollection, counters: Counters) -> Segment:
+        """Ratio schedule: one lockstep step. Episodes schedule: every env until it has
+        finished its share of the episodes each seed needs for its next burst (shared among
+        the envs still short of the season's end)."""
+        config = self.agent.config
+        if config.schedule == "ratio":
+            return Segment(steps=1, lockstep=True)
+        every = config.episodes_per_update
+        need = every - (counters.episodes + season.episodes_by_seed()) % every  # [S], 1..every
+        live = (season.count < season.steps).reshape(len(need), -1)
+        return Segment(episodes=split_evenly(need, live))
+
+    def between_segments(
+        self, learner: LearnerState, season: SeasonCollection, counters: Counters
+    ) -> tuple[LearnerState, np.ndarray]:
+        """Runs the gradient steps the schedule owes each seed now; returns the new state and
+        the steps run per seed (``[S]``)."""
+        if not self.metric_counts.size:
+            self.metric_counts = np.zeros(len(learner.key))
+        progress = zip(counters.env_steps + season.steps_by_seed(),
+                       counters.episodes + season.episodes_by_seed(), counters.sac_updates,
+                       strict=True)  # fmt: skip
+        owed = np.array([updates_due(self.agent.config, int(s), int(e), int(d))
+                         for s, e, d in progress])  # fmt: skip
         if owed.max() == 0:
-            return learner
-        learner = store_rows(learner, _seed_axis_first(stack_rows(rows[self.flushed :])), self.her)
-        self.flushed = len(rows)
+            return learner, owed
+        learner = store_seed_rows(learner, season.take_rows(), self.her)
+        sums = {}
         for k in range(int(owed.max())):
-            learner = self._gradient_step(learner, owed > k)
-        counters["sac_updates"] = (np.asarray(counters["sac_updates"]) + owed).tolist()
-        return learner
+            learner, metrics = self._gradient_step(learner, owed > k)
+            sums = _add_metrics(sums, metrics, jnp.asarray(owed > k))
+        check_finite(jax.device_get(sums), owed > 0)  # one host sync per burst
+        self.metric_sums = _add_metrics(self.metric_sums, sums, jnp.ones(len(owed), bool))
+        self.metric_counts = self.metric_counts + owed
+        return learner, owed
 
-    def _gradient_step(self, learner: LearnerState, active: np.ndarray) -> LearnerState:
+    def _gradient_step(
+        self, learner: LearnerState, active: np.ndarray
+    ) -> tuple[LearnerState, Metrics]:
         key, sample_key = split_keys(learner.key)
         key, update_key = split_keys(key)
         batches = self.sample(learner.buffer, learner.success, learner.agent.params, sample_key)
@@ -268,47 +385,55 @@ class SACLearner:
             agent, metrics = self.update(learner.agent, batch, update_key)
         else:
             agent, metrics = self._update_some(learner.agent, batch, update_key, active)
-        self._accumulate({**metrics, **her_metrics(self.her, batches)}, active)
-        return learner.replace(agent=agent, key=key)
+            # A seed sitting this step out keeps its key, so its draws never depend on how
+            # many steps the other seeds ran.
+            key = _where_seeds(jnp.asarray(active), key, learner.key)
+        return learner.replace(agent=agent, key=key), {**metrics, **her_metrics(self.her, batches)}
 
     def _update_some(self, agent: Any, batch: Transition, keys: jax.Array, active: np.ndarray):
         """Per-seed updates of the ``active`` seeds only; the others keep their state."""
         metrics: dict[str, list] = {}
         for i in np.flatnonzero(active):
             new, seed_metrics = self.update_one(seed_slice(agent, i), seed_slice(batch, i), keys[i])
-            agent = _put_seed(agent, new, int(i))
+            agent = _put_seeds(agent, jax.tree.map(lambda x: x[None], new), int(i))
             for name, value in seed_metrics.items():
                 metrics.setdefault(name, np.zeros(len(active)))[i] = float(value)
         return agent, metrics
 
-    def _accumulate(self, metrics: Metrics, active: np.ndarray) -> None:
-        check_finite(metrics, active)
-        for name, value in metrics.items():
-            value = np.where(active, np.asarray(value), 0.0)
-            self.metric_sums[name] = self.metric_sums.get(name, 0.0) + value
-        self.metric_counts = self.metric_counts + active
-
     def season_update(
-        self, learner: LearnerState, rows: Transition, counters: dict
+        self, learner: LearnerState, season: SeasonCollection, counters: Counters
     ) -> tuple[LearnerState, Metrics]:
-        """Flushes the rest of the season; metrics are means over its gradient steps (NaN for
-        a seed that ran none, e.g. during the warm-up)."""
-        rest = jax.tree.map(lambda x: x[:, self.flushed :], rows)
-        if rest.reward.shape[1]:
-            learner = store_rows(learner, _seed_axis_first(rest), self.her)
+        """Adds what no burst took to the buffers; metrics are means over the season's
+        gradient steps (NaN for a seed that ran none, e.g. during the warm-up)."""
+        learner = store_seed_rows(learner, season.take_rows(), self.her)
         with np.errstate(invalid="ignore", divide="ignore"):
-            metrics = {k: v / self.metric_counts for k, v in self.metric_sums.items()}
-        self.flushed, self.metric_sums = 0, {}
+            metrics = {k: np.asarray(v) / self.metric_counts
+                       for k, v in self.metric_sums.items()}  # fmt: skip
+        self.metric_sums, self.metric_counts = {}, np.zeros(0)
         return learner, metrics
 
 
-def _envs(rows: list[Transition]) -> int:
-    return rows[0].reward.shape[1]
+def split_evenly(total: np.ndarray, live: np.ndarray) -> np.ndarray:
+    """``total [S]`` split over each seed's ``live`` envs (bool ``[S, E]``), the first
+    ``total % live`` of them taking one more, the others none: ``[S * E]`` (seed-major).
+    E.g. ``[5, 2]`` over all of 2 envs -> ``[3, 2, 1, 1]``."""
+    live = np.asarray(live, bool)
+    rank = np.cumsum(live, axis=1) - 1  # each env's place among its seed's live envs
+    base, extra = np.divmod(np.asarray(total, np.int64), np.maximum(live.sum(axis=1), 1))
+    return np.where(live, base[:, None] + (rank < extra[:, None]), 0).reshape(-1)
 
 
-@partial(jax.jit, static_argnums=2, donate_argnums=0)
-def _put_seed(tree: Any, sub: Any, index: int) -> Any:
-    return jax.tree.map(lambda leaf, x: leaf.at[index].set(x), tree, sub)
+@jax.jit
+def _where_seeds(chosen: jax.Array, new: jax.Array, old: jax.Array) -> jax.Array:
+    """Per seed: ``new`` where ``chosen`` (bool ``[S]``), else ``old``."""
+    return jnp.where(chosen, new, old)
+
+
+@jax.jit
+def _add_metrics(sums: Metrics, metrics: Metrics, active: jax.Array) -> Metrics:
+    """``sums + metrics`` per seed where ``active`` (``[S]``), on the device."""
+    added = {k: jnp.where(active, v, 0.0) for k, v in metrics.items()}
+    return {k: sums[k] + v if k in sums else v for k, v in added.items()}
 
 
 LEARNERS = {"ppo": PPOLearner, "ipg": IPGLearner, "sac": SACLearner}

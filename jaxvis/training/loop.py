@@ -1,4 +1,5 @@
-"""The season loop (SPEC §6): collect, update, validate, log, checkpoint; exact resume.
+"""The season loop (docs/protocol.md §1-§4): collect, update, validate, log, checkpoint;
+exact resume.
 
 One season per seed is ``season_steps`` env steps split over the seed's ``E`` envs. After the
 update comes validation on separate evaluation envs with the deterministic policy. A
@@ -30,12 +31,12 @@ from jaxvis.envs.vector import EnvWorkerDied, make_vector_env
 from jaxvis.envs.wrappers import FrameStack
 from jaxvis.logging import MetricsCSV, RunProgress, TensorBoardWriter
 from jaxvis.replay.her import HERConfig, parse_her, success_init
-from jaxvis.training.collect import Collector, EpisodeStats, act_per_env
-from jaxvis.training.compilation import compile_seconds, enable_cache
+from jaxvis.training.collect import Collector, EpisodeStats, SeasonCollection, act_per_env
+from jaxvis.training.compilation import cache_hits, compile_seconds, enable_cache
 from jaxvis.training.config import RunConfig
 from jaxvis.training.curves import write_curves
 from jaxvis.training.evaluation import deterministic_act, evaluate
-from jaxvis.training.learners import LEARNERS, LearnerState, TrainingDiverged
+from jaxvis.training.learners import LEARNERS, Counters, LearnerState, TrainingDiverged
 from jaxvis.training.seeds import over_seeds
 from jaxvis.types import Transition
 
@@ -75,7 +76,7 @@ LOSS_COLUMNS = {
 }
 # HER runs: the fraction of relabelled replay copies whose hindsight goal counts as reached.
 HER_COLUMNS = ("her/relabel_reward_rate",)
-TAIL_COLUMNS = ("steps_per_s", "update_s", "compile_s", "wall_time")
+TAIL_COLUMNS = ("steps_per_s", "update_s", "compile_s", "cache_hits", "wall_time")
 EVAL_SEED_OFFSET = 10_000_000  # evaluation env seeds never overlap the training envs'
 
 
@@ -120,19 +121,6 @@ def make_env(config: RunConfig):
     )
 
 
-def new_counters(num_seeds: int) -> dict[str, Any]:
-    zeros = [0] * num_seeds
-    return {
-        "season": 0,
-        "env_steps": zeros,
-        "episodes": zeros,
-        "sac_updates": zeros,
-        "score_sum": [0.0] * num_seeds,
-        "val_sum": [0.0] * num_seeds,
-        "wall_time": 0.0,
-    }
-
-
 @dataclasses.dataclass
 class Trainer:
     """Owns the envs, the agent, the learner state and the writers of one run directory."""
@@ -152,13 +140,8 @@ class Trainer:
         act = over_seeds(functools.partial(act_per_env, self.agent), cfg.seed_path)
         self.collector = Collector(self.env, act, cfg.seeds, goals=self.her is not None)
         self.eval_act = over_seeds(functools.partial(deterministic_act, self.agent), cfg.seed_path)
-        # PPO and IPG act with a fixed policy all season, so their envs need not wait for
-        # each other (SAC updates between steps and steps in lockstep).
-        self.ready_first = self.collector.can_run_ready_first and not getattr(
-            self.learner, "updates_during_season", False
-        )
         self.checkpoints = Checkpointer(self.run_dir / "checkpoints")
-        self.counters = new_counters(cfg.seeds)
+        self.counters = Counters.new(cfg.seeds)
         self.stop_signal: int | None = None
         self.update_seconds = 0.0  # seconds of gradient updates in the running season
         self.last_season_s: float | None = None  # wall time of the last season run here
@@ -173,31 +156,31 @@ class Trainer:
         """The latest complete checkpoint (falling back past a corrupt one)."""
         target = jax.eval_shape(self.initial_state)
         _, state, meta = self.checkpoints.restore(target)
-        self.counters = meta["counters"]
+        self.counters = Counters.from_meta(meta["counters"])
         return state
 
     def run(self, state: LearnerState, progress: RunProgress) -> LearnerState:
-        """Seasons from ``counters['season']`` to ``config.seasons``; checkpoints as it goes."""
+        """Seasons from ``counters.season`` to ``config.seasons``; checkpoints as it goes."""
         csv = MetricsCSV(
             self.run_dir / "metrics.csv", metric_columns(self.config.algo, self.config.her)
         )
-        csv.truncate_after(self.counters["season"] - 1)
-        tb = TensorBoardWriter(self.run_dir / "tensorboard", purge_step=self.counters["season"])
-        saved = self.counters["season"]
+        csv.truncate_after(self.counters.season - 1)
+        tb = TensorBoardWriter(self.run_dir / "tensorboard", purge_step=self.counters.season)
+        saved = self.counters.season
         try:
-            while self.counters["season"] < self.config.seasons:
+            while self.counters.season < self.config.seasons:
                 self._check_deadline()
                 start = time.monotonic()
                 state, row = self.season(state, progress)
                 self.last_season_s = time.monotonic() - start
-                csv.write_season(self.counters["season"] - 1, row)
-                tb.write_season(self.counters["season"] - 1, row)
+                csv.write_season(self.counters.season - 1, row)
+                tb.write_season(self.counters.season - 1, row)
                 if self._checkpoint_due():
                     self.save(state)
-                    saved = self.counters["season"]
+                    saved = self.counters.season
         except (Interrupted, EnvWorkerDied, OutOfTime):
             # ``state`` is the last finished season's (a season returns its state at its end).
-            if saved < self.counters["season"]:
+            if saved < self.counters.season:
                 self.save(state)
             raise
         finally:
@@ -215,58 +198,45 @@ class Trainer:
             raise OutOfTime(self.last_season_s)
 
     def _checkpoint_due(self) -> bool:
-        season = self.counters["season"]
+        season = self.counters.season
         return season % self.config.checkpoint_every == 0 or season == self.config.seasons
 
     def save(self, state: LearnerState) -> None:
-        self.checkpoints.save(self.counters["season"], state, {"counters": self.counters})
+        self.checkpoints.save(self.counters.season, state, {"counters": self.counters.to_meta()})
         self.checkpoints.wait()
 
     def season(self, state: LearnerState, progress: RunProgress):
-        """One season; returns the new state and the per-seed metrics row ``{name: [S]}``."""
-        cfg, counters = self.config, self.counters
-        season, start = counters["season"], time.perf_counter()
-        compile_start = compile_seconds()
+        """One season; returns the new state and the per-seed metrics row ``{name: [S]}``.
+
+        Collection runs in the segments the learner asks for (the whole season for PPO and
+        IPG; SAC's stretches between update bursts), the learner running between them."""
+        cfg = self.config
+        start, compile_start, hits_start = time.perf_counter(), compile_seconds(), cache_hits()
         self.update_seconds = 0.0  # the learners block on their metrics, so this is compute
         steps = cfg.season_steps // cfg.envs_per_seed
-        seed = cfg.seed + season * self.env.num_envs
-        progress.start_season(season)
-        if self.ready_first:
-            hook = functools.partial(self._on_recv, progress)
-            rows, stats = self.collector.collect_ready_first(
-                state.agent, _act_keys(state), steps, seed, hook
-            )
-        else:
-            holder = {"state": state}
-            hook = functools.partial(self._on_step, holder, progress)
-            rows, stats = self.collector.collect(state.agent, _act_keys(state), steps, seed, hook)
-            state = holder["state"]
+        progress.start_season(self.counters.season)
+        seed = cfg.seed + self.counters.season * self.env.num_envs
+        on_recv = functools.partial(self._on_recv, progress)
+        season = self.collector.start_season(steps, seed, on_recv)
+        state, ran, self.update_seconds = collect_in_segments(
+            self.learner, season, state, self.counters
+        )
+        _, stats = season.finish()
         update_start = time.perf_counter()
-        state, losses = self.learner.season_update(state, rows, counters)
+        state, losses = self.learner.season_update(state, season, self.counters)
         self.update_seconds += time.perf_counter() - update_start
         train_time = time.perf_counter() - start
-        val_seed = cfg.seed + EVAL_SEED_OFFSET + season * self.eval_env.num_envs
+        val_seed = cfg.seed + EVAL_SEED_OFFSET + self.counters.season * self.eval_env.num_envs
         goals = self.her is not None
         val, val_len = evaluate(
             self.eval_env, self.eval_act, state.agent, cfg.seeds, cfg.eval_episodes, val_seed, goals
         )
+        self.counters.sac_updates = self.counters.sac_updates + ran
         row = self._book(stats, losses, val, val_len, steps, train_time, start)
         row["compile_s"] = np.full(cfg.seeds, compile_seconds() - compile_start)
-        episodes = int(np.sum(stats.count()))
-        progress.finish_season(_mean_return(stats), float(np.mean(val)), episodes)
+        row["cache_hits"] = np.full(cfg.seeds, cache_hits() - hits_start)
+        progress.finish_season(_mean_return(stats), float(np.mean(val)), int(sum(stats.count())))
         return state, row
-
-    def _on_step(
-        self, holder: dict, progress: RunProgress, rows: list[Transition], stats: EpisodeStats
-    ) -> Any:
-        if getattr(self.learner, "updates_during_season", False):
-            self.counters["episodes_now"] = list(np.add(self.counters["episodes"], stats.count()))
-            update_start = time.perf_counter()
-            holder["state"] = self.learner.on_step(holder["state"], rows, self.counters)
-            self.update_seconds += time.perf_counter() - update_start
-        returns = stats.all_returns()
-        self._on_recv(progress, len(rows) * self.env.num_envs, len(returns), sum(returns))
-        return holder["state"].agent
 
     def _on_recv(self, progress: RunProgress, done: int, episodes: int, return_sum: float) -> None:
         """After env results came back: ``done`` env steps this season (all envs), and the
@@ -280,21 +250,20 @@ class Trainer:
         c, cfg = self.counters, self.config
         score = np.array([np.mean(r) if r else math.nan for r in stats.returns])
         lengths = np.array([np.mean(n) if n else math.nan for n in stats.lengths])
-        c["season"] += 1
-        c["env_steps"] = list(np.add(c["env_steps"], steps * cfg.envs_per_seed).tolist())
-        c["episodes"] = list(np.add(c["episodes"], stats.count()).tolist())
-        c["score_sum"] = list(np.add(c["score_sum"], np.nan_to_num(score)).tolist())
-        c["val_sum"] = list(np.add(c["val_sum"], val).tolist())
-        c["wall_time"] += time.perf_counter() - start
-        c.pop("episodes_now", None)
+        c.season += 1
+        c.env_steps = c.env_steps + steps * cfg.envs_per_seed
+        c.episodes = c.episodes + stats.count()
+        c.score_sum = c.score_sum + np.nan_to_num(score)
+        c.val_sum = c.val_sum + val
+        c.wall_time += time.perf_counter() - start
         losses = {("alpha" if k == "alpha/value" else k): v for k, v in losses.items()}
         return {
-            "env_steps": np.array(c["env_steps"]),
-            "episodes": np.array(c["episodes"]),
+            "env_steps": c.env_steps.copy(),
+            "episodes": c.episodes.copy(),
             "season_score": score,
-            "mean_season_score": np.array(c["score_sum"]) / c["season"],
+            "mean_season_score": c.score_sum / c.season,
             "val_score": val,
-            "mean_val_score": np.array(c["val_sum"]) / c["season"],
+            "mean_val_score": c.val_sum / c.season,
             "mean_episode_length": lengths,
             "val_episode_length": val_len,
             # NaN where no gradient step ran this season (SAC's warm-up).
@@ -304,13 +273,34 @@ class Trainer:
             },
             "steps_per_s": np.full(cfg.seeds, steps * self.env.num_envs / train_time),
             "update_s": np.full(cfg.seeds, self.update_seconds),
-            "wall_time": np.full(cfg.seeds, c["wall_time"]),
+            "wall_time": np.full(cfg.seeds, c.wall_time),
         }
 
     def close(self) -> None:
         self.checkpoints.close()
         self.env.close()
         self.eval_env.close()
+
+
+def collect_in_segments(
+    learner: Any, season: SeasonCollection, state: LearnerState, counters: Counters
+) -> tuple[LearnerState, np.ndarray, float]:
+    """Collects ``season`` in the segments ``learner`` asks for, running it between them
+    (SAC's bursts), from the season-start ``counters`` (left unchanged, so a stop during the
+    season saves the counters of the state it saves). Returns the state, the SAC gradient
+    steps run per seed (``[S]``) and the seconds spent between segments."""
+    act_keys, seconds = _act_keys(state), 0.0
+    running = dataclasses.replace(counters)
+    while not season.done:
+        made = season.count.sum()
+        season.run(state.agent, act_keys, learner.next_segment(season, running))
+        if season.count.sum() == made:  # a learner asking for nothing would loop forever
+            raise RuntimeError(f"a segment made no env step (env steps {season.count.tolist()})")
+        start = time.perf_counter()
+        state, ran = learner.between_segments(state, season, running)
+        running.sac_updates = running.sac_updates + ran
+        seconds += time.perf_counter() - start
+    return state, running.sac_updates - counters.sac_updates, seconds
 
 
 def initial_learner_state(
@@ -465,11 +455,11 @@ def run_training(
         trainer.run(state, progress)
     except Interrupted as stop:
         progress.close()
-        print(stop_message(int(stop.args[0]), trainer.counters["season"], run_dir))
+        print(stop_message(int(stop.args[0]), trainer.counters.season, run_dir))
         return 128 + int(stop.args[0])
     except OutOfTime as stop:
         progress.close()
-        season = trainer.counters["season"]
+        season = trainer.counters.season
         print(f"stopped before season {season + 1}: at the last season's pace "
               f"({stop.args[0]:.0f} s) it would not finish within --max-hours {max_hours}; "
               f"season {season} is saved; continue with: python experiments/run.py --resume "
@@ -481,7 +471,7 @@ def run_training(
         return 1
     except EnvWorkerDied as error:
         progress.close()
-        season = trainer.counters["season"]
+        season = trainer.counters.season
         kept = f"season {season} is saved" if season else "no season had finished"
         print(f"run.py: error: {error}; {kept}; continue with: python experiments/run.py "
               f"--resume {run_dir}")  # fmt: skip

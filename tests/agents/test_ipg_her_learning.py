@@ -19,10 +19,10 @@ from probe import TRAIN_STEP_SIZE, reach_ipg_config
 from jaxvis.agents import make_ipg
 from jaxvis.envs.vector import make_vector_env
 from jaxvis.replay.her import parse_her
-from jaxvis.training.collect import Collector, act_per_env
+from jaxvis.training.collect import WHOLE_SEASON, Collector, act_per_env
 from jaxvis.training.config import RunConfig
 from jaxvis.training.evaluation import deterministic_act, evaluate
-from jaxvis.training.learners import IPGLearner
+from jaxvis.training.learners import Counters, IPGLearner
 from jaxvis.training.loop import agent_obs_space, example_transition, initial_learner_state
 from jaxvis.training.seeds import over_seeds
 
@@ -60,8 +60,9 @@ def test_ipg_her_future_learns_image_reach_with_a_goal_image():
     try:
         for season in range(SEASONS):
             keys = jax.vmap(lambda k, s=season: jax.random.fold_in(k, s))(state.key)
-            rows, _ = collector.collect(state.agent, keys, STEPS, seed=1000 * season)
-            state, _ = learner.season_update(state, rows, {})
+            collection = collector.start_season(STEPS, seed=1000 * season)
+            collection.run(state.agent, keys, WHOLE_SEASON)
+            state, _ = learner.season_update(state, collection, Counters.new(1))
         act = over_seeds(functools.partial(deterministic_act, agent))
         (rate,), _ = evaluate(eval_env, act, state.agent, 1, EVAL_EPISODES, 10_000, goals=True)
     finally:

@@ -12,6 +12,7 @@ from jaxvis.envs.image_reach import ImageReachEnv
 from jaxvis.envs.vector import (
     EnvPool,
     EnvWorkerDied,
+    InProcessPool,
     flatten_seeds,
     make_vector_env,
     next_observations,
@@ -38,10 +39,11 @@ def reference_rollout(seed, actions):
     return obs, rows
 
 
-@pytest.fixture(params=["pool", "gymnasium", "sync"])
+# "in-process": the pool's interface without worker processes; "sync": gymnasium's in-process.
+@pytest.fixture(params=["pool", "gymnasium", "in-process", "sync"])
 def vector_env(request):
-    backend = "pool" if request.param == "sync" else request.param
-    workers = 1 if request.param == "sync" else 2
+    backend = "pool" if request.param in ("pool", "in-process") else "gymnasium"
+    workers = 1 if request.param in ("in-process", "sync") else 2
     env = make_vector_env(
         REACH, num_seeds=2, envs_per_seed=2, workers=workers, backend=backend,
         env_kwargs=FAST_EPISODES,
@@ -72,9 +74,10 @@ def test_lockstep_matches_independent_envs_with_same_step_autoreset(vector_env):
     assert ended["terminated"] > 0 and ended["truncated"] > 0
 
 
-def test_ready_first_stepping_keeps_each_env_trajectory():
-    pool = make_vector_env(REACH, 2, 3, workers=2, env_kwargs=FAST_EPISODES)
-    assert isinstance(pool, EnvPool)
+@pytest.mark.parametrize("workers", [2, 1])
+def test_ready_first_stepping_keeps_each_env_trajectory(workers):
+    pool = make_vector_env(REACH, 2, 3, workers=workers, env_kwargs=FAST_EPISODES)
+    assert isinstance(pool, InProcessPool if workers == 1 else EnvPool)
     actions = np.random.default_rng(1).uniform(-1, 1, (6, 8, 2)).astype(np.float32)
     try:
         pool.send_reset(seed=20)

@@ -14,7 +14,7 @@ import pytest
 from jaxvis.agents import PPOConfig, make_ppo
 from jaxvis.envs.vector import make_vector_env
 from jaxvis.networks import NetworkConfig
-from jaxvis.training.collect import Collector, act_per_env, episode_stats
+from jaxvis.training.collect import Collector, Segment, act_per_env, episode_stats
 from jaxvis.training.evaluation import deterministic_act, evaluate
 from jaxvis.training.loop import agent_obs_space
 from jaxvis.training.seeds import over_seeds
@@ -54,8 +54,7 @@ def agent_and_states(pool, goals: bool):
         goal_conditioned=goals,
     )
     obs_space = agent_obs_space(pool.single_observation_space, goals)
-    agent = make_ppo(PPOConfig(network=network, season_steps=STEPS * ENVS), obs_space,
-                     pool.single_action_space)  # fmt: skip
+    agent = make_ppo(PPOConfig(network=network), obs_space, pool.single_action_space)
     return agent, over_seeds(agent.init)(jax.random.split(jax.random.key(0), SEEDS))
 
 
@@ -109,3 +108,45 @@ def test_episode_stats_books_in_time_order():
     ended[0, 2, 0] = True  # env 0 ends after 3 steps with return 0
     stats = episode_stats(reward, ended)
     assert stats.returns == [[1.0, 0.0]] and stats.lengths == [[2, 3]]
+
+
+def _season_in_segments(collector, versions, keys, lockstep: bool):
+    """A season collected in segments of at most 1 finished episode and 7 steps per env,
+    acting with the next of ``versions`` (agent states ``[S]``) in each segment."""
+    season = collector.start_season(STEPS, 5)
+    taken, segments = [], 0
+    while not season.done:
+        before, finished = season.count.copy(), season.finished.copy()
+        segment = Segment(episodes=np.ones(SEEDS * ENVS, int), steps=7, lockstep=lockstep)
+        season.run(versions[segments % len(versions)], keys, segment)
+        # Each env stopped at its own limit: one more episode, 7 more steps or the season end.
+        moved, ended = season.count - before, season.finished - finished
+        assert np.all((ended == 1) | (moved == 7) | (season.count == STEPS)), (moved, ended)
+        assert np.all(ended <= 1) and not season.env.pending
+        taken.append(season.take_rows())
+        segments += 1
+    rows, stats = season.finish()
+    return rows, stats, taken, segments
+
+
+def test_segments_with_a_changing_policy_give_the_same_rows_ready_first_and_in_lockstep(pool):
+    """The policy changes between segments (as SAC's bursts change it): ready-first and
+    lockstep segments still give the same rows; the rows handed out segment by segment add up
+    to the season's, each seed's only as far as all its envs have come."""
+    collector, _ = collector_pair(pool, False)
+    agent, _ = agent_and_states(pool, False)
+    versions = [over_seeds(agent.init)(jax.random.split(jax.random.key(v), SEEDS)) for v in (3, 4)]
+    keys = jax.random.split(jax.random.key(1), SEEDS)
+    ready = _season_in_segments(collector, versions, keys, lockstep=False)
+    lockstep = _season_in_segments(collector, versions, keys, lockstep=True)
+    assert ready[3] == lockstep[3] >= 4  # at least 24 / 7 segments
+    for name, want, got in zip(lockstep[0]._fields, lockstep[0], ready[0], strict=True):
+        np.testing.assert_array_equal(got, want, err_msg=name)
+    assert ready[1] == lockstep[1]
+    # Another policy in the first segment changes the rows: the segments' policies are used.
+    other = _season_in_segments(collector, versions[::-1], keys, lockstep=False)
+    assert not np.array_equal(other[0].action, ready[0].action)
+    for s in range(SEEDS):
+        for name, whole in zip(ready[0]._fields, ready[0], strict=True):
+            parts = [getattr(take[s], name) for take in ready[2]]
+            np.testing.assert_array_equal(np.concatenate(parts), whole[s], err_msg=name)

@@ -33,7 +33,8 @@ ALGO_SETS = {
     "sac": ["--set", "agent.batch_size=16", "--set", "agent.warmup_steps=16",
             "--set", "agent.episodes_per_update=1", "--set", "agent.gradient_steps=2"],
 }  # fmt: skip
-VOLATILE = {"steps_per_s", "update_s", "compile_s", "wall_time"}  # timings differ between runs
+# Timings, which differ between runs.
+VOLATILE = {"steps_per_s", "update_s", "compile_s", "cache_hits", "wall_time"}
 
 
 def train(config, paths) -> int:
@@ -154,17 +155,24 @@ def test_a_deadline_stops_at_a_season_boundary_and_resume_continues_exactly(tmp_
 @pytest.mark.slow
 def test_a_second_run_loads_its_programs_from_the_compilation_cache(tmp_path):
     """Two runs of one config with --compile-cache DIR, each in a fresh process: the first
-    fills DIR, the second compiles for less than half as long (compile_s, season 0)."""
+    fills DIR and loads nothing from it, the second loads season 0's programs from it
+    (``cache_hits``) and compiles for less time (``compile_s``)."""
     cache = tmp_path / "cache"
-    compile_s = []
+    rows, entries = [], []
     for name in ("first", "second"):
         args = tiny_args("ppo", tmp_path / name, 1, "--compile-cache", str(cache))
         child = _child(args)
         output = child.communicate(timeout=300)[0].decode()
         assert child.returncode == 0, output
-        compile_s.append(float(read_metrics(tmp_path / name)[0]["compile_s"]))
-        assert any(cache.iterdir())
-    assert 0 < compile_s[1] < 0.5 * compile_s[0], compile_s
+        rows.append(read_metrics(tmp_path / name)[0])
+        entries.append(len(list(cache.glob("*-cache"))))
+    hits = [int(float(r["cache_hits"])) for r in rows]
+    compile_s = [float(r["compile_s"]) for r in rows]
+    # Programs under MIN_COMPILE_SECONDS are not written, so the second run still compiles
+    # those (the ratio of compile seconds varies around 0.5 on this config).
+    assert hits[0] == 0 and entries[0] > 0, (hits, entries)
+    assert hits[1] > 0, (hits, entries)
+    assert 0 < compile_s[1] < compile_s[0], compile_s
 
 
 @pytest.mark.slow
