@@ -11,13 +11,7 @@ from __future__ import annotations
 
 import sys
 
-from jaxvis.training.cli import main_exit_code
-from jaxvis.training.loop import run_training
-
-
-def train(config, paths) -> int:
-    return run_training(config, paths.out, paths.resume, paths.max_hours, paths.compile_cache)
-
+from jaxvis.training.run import main
 
 if __name__ == "__main__":
-    sys.exit(main_exit_code(train, sys.argv[1:]))
+    sys.exit(main())

@@ -53,7 +53,9 @@ from jaxvis.training.config import (
     read_config,
 )
 
-RUN_SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "run.py"
+# A point runs as this command plus run.py's options (jaxvis.training.run is run.py).
+RUN_COMMAND = (sys.executable, "-m", "jaxvis.training.run")
+
 POINT_OPTIONS = (*RUN_OPTIONS, *NETWORK_OPTIONS, "preset", "set")
 FILE_KEYS = ("name", "description", "base", "points", "grid")
 STATE_FILENAME = "sweep.json"
@@ -210,7 +212,7 @@ def point_status(point: SweepPoint, run_dir: Path) -> str:
 def run_argv(point: SweepPoint, run_dir: Path, status: str) -> list[str]:
     """The ``run.py`` command of a point: a new run, or ``--resume`` of a started one (with
     ``--seasons``, which may extend a finished one)."""
-    command = [sys.executable, str(RUN_SCRIPT)]
+    command = list(RUN_COMMAND)
     if status != "pending":
         return [*command, "--resume", str(run_dir), "--seasons", str(point.config.seasons)]
     for key, value in point.options.items():

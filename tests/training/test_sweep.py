@@ -18,7 +18,6 @@ import yaml
 
 import jaxvis.training.sweep as sweep_module
 from jaxvis.training.sweep import (
-    RUN_SCRIPT,
     expand,
     load_sweep,
     point_status,
@@ -132,7 +131,7 @@ def test_run_argv_builds_new_runs_and_resumes(tmp_path):
     data["base"]["set"] = {"agent.network.conv_filters": [4, 4, 4]}
     (point,) = expand(data, "x").points
     argv = run_argv(point, tmp_path / "run", "pending")
-    assert argv[:2] == [sys.executable, str(RUN_SCRIPT)]
+    assert argv[:3] == [sys.executable, "-m", "jaxvis.training.run"]
     assert "--lstm" in argv and argv[argv.index("--stack") + 1] == "3"
     assert argv[argv.index("--set") + 1] == "agent.network.conv_filters=[4, 4, 4]"
     assert argv[-2:] == ["--out", str(tmp_path / "run")]
