@@ -36,18 +36,10 @@ from jaxvis.networks.saliency import (
     last_block_name,
     upsample,
 )
-from jaxvis.replay.her import parse_her
+from jaxvis.training.build import build_run
 from jaxvis.training.config import RunConfig, read_config
 from jaxvis.training.evaluation import deterministic_act
-from jaxvis.training.learners import LEARNERS
-from jaxvis.training.loop import (
-    EVAL_SEED_OFFSET,
-    MAKERS,
-    agent_obs_space,
-    env_wrappers,
-    example_transition,
-    initial_learner_state,
-)
+from jaxvis.training.loop import EVAL_SEED_OFFSET, env_wrappers
 
 
 class UsageError(Exception):
@@ -74,12 +66,8 @@ def resolve_checkpoint(path: Path) -> tuple[Path, int | None]:
 
 def restore_seed_state(config: RunConfig, run_dir: Path, step: int | None, seed_index: int, env):
     """The agent and seed ``seed_index``'s agent state restored from the run's checkpoint."""
-    her = parse_her(config.her, **config.her_options)
-    obs_space = agent_obs_space(env.observation_space, her is not None)
-    agent = MAKERS[config.algo](config.agent, obs_space, env.action_space)
-    learner = LEARNERS[config.algo](agent, config.seed_path, config.update_loop, her)
-    example = example_transition(env.observation_space, env.action_space)
-    target = jax.eval_shape(lambda: initial_learner_state(config, agent, learner, example, her))
+    run = build_run(config, env.observation_space, env.action_space)
+    target = run.state_shape()
     directory = run_dir / "checkpoints"
     if not directory.is_dir() or not any(p.name.isdigit() for p in directory.iterdir()):
         raise UsageError(f"{run_dir} has no checkpoint in {directory}")
@@ -88,7 +76,7 @@ def restore_seed_state(config: RunConfig, run_dir: Path, step: int | None, seed_
             _, state, _ = checkpoints.restore(target, step)
         except FileNotFoundError as error:
             raise UsageError(str(error)) from error
-    return agent, jax.tree.map(lambda x: x[seed_index], state.agent)
+    return run.agent, jax.tree.map(lambda x: x[seed_index], state.agent)
 
 
 def play_episodes(

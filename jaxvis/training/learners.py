@@ -304,12 +304,17 @@ class IPGLearner(PPOLearner):
         }
 
 
+# The learners' own metrics in HER runs: the fraction of relabelled replay copies whose
+# hindsight goal counts as reached.
+HER_METRICS = ("her/relabel_reward_rate",)
+
+
 def her_metrics(her: HERConfig | None, batches: Transition) -> Metrics:
     """``{'her/relabel_reward_rate': [S]}`` of HER batches ``[S, N, B]`` (none without HER)."""
     if her is None:
         return {}
     rate = relabel_reward_rate(batches.reward, her.k)
-    return {"her/relabel_reward_rate": jnp.mean(rate, axis=-1)}
+    return {HER_METRICS[0]: jnp.mean(rate, axis=-1)}
 
 
 @dataclasses.dataclass

@@ -19,28 +19,23 @@ import time
 from pathlib import Path
 from typing import Any
 
-import gymnasium
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from jaxvis.agents import make_ipg, make_ppo, make_sac
 from jaxvis.checkpoint import Checkpointer
 from jaxvis.envs.spaces import adapter_wrappers
 from jaxvis.envs.vector import EnvWorkerDied, make_vector_env
 from jaxvis.envs.wrappers import FrameStack
 from jaxvis.logging import MetricsCSV, RunProgress, TensorBoardWriter
-from jaxvis.replay.her import HERConfig, parse_her, success_init
+from jaxvis.training.build import AGENTS, build_run
 from jaxvis.training.collect import Collector, EpisodeStats, SeasonCollection, act_per_env
 from jaxvis.training.compilation import cache_hits, compile_seconds, enable_cache
 from jaxvis.training.config import RunConfig
 from jaxvis.training.curves import write_curves
 from jaxvis.training.evaluation import deterministic_act, evaluate
-from jaxvis.training.learners import LEARNERS, Counters, LearnerState, TrainingDiverged
+from jaxvis.training.learners import HER_METRICS, Counters, LearnerState, TrainingDiverged
 from jaxvis.training.seeds import over_seeds
-from jaxvis.types import Transition
 
-MAKERS = {"sac": make_sac, "ppo": make_ppo, "ipg": make_ipg}
 BASE_COLUMNS = (
     "seed",
     "season",
@@ -53,29 +48,6 @@ BASE_COLUMNS = (
     "mean_episode_length",
     "val_episode_length",
 )
-LOSS_COLUMNS = {
-    "ppo": (
-        "actor/loss",
-        "actor/approx_kl",
-        "actor/clip_fraction",
-        "actor/entropy",
-        "baseline/loss",
-        "update/epochs",
-    ),
-    "ipg": (
-        "actor/loss",
-        "actor/q_mu",
-        "actor/approx_kl",
-        "actor/clip_fraction",
-        "actor/entropy",
-        "baseline/loss",
-        "critic/loss",
-        "update/epochs",
-    ),
-    "sac": ("critic/loss", "critic/q_mean", "actor/loss", "actor/entropy", "alpha/loss", "alpha"),
-}
-# HER runs: the fraction of relabelled replay copies whose hindsight goal counts as reached.
-HER_COLUMNS = ("her/relabel_reward_rate",)
 TAIL_COLUMNS = ("steps_per_s", "update_s", "compile_s", "cache_hits", "wall_time")
 EVAL_SEED_OFFSET = 10_000_000  # evaluation env seeds never overlap the training envs'
 
@@ -92,8 +64,9 @@ class OutOfTime(Exception):
 
 
 def loss_columns(algo: str, her: str = "none") -> tuple[str, ...]:
-    """The update's metric columns of ``algo``, with HER's when ``her`` is not 'none'."""
-    return (*LOSS_COLUMNS[algo], *(HER_COLUMNS if her != "none" else ()))
+    """The update's metric columns of ``algo``: its agent's ``metric_names``, and the
+    learner's HER metrics when ``her`` is not 'none'."""
+    return (*AGENTS[algo].metric_names, *(HER_METRICS if her != "none" else ()))
 
 
 def metric_columns(algo: str, her: str = "none") -> tuple[str, ...]:
@@ -133,10 +106,8 @@ class Trainer:
         cfg = self.config
         # Validation gets its own envs of the same kind (seeded apart at reset).
         self.env, self.eval_env = make_env(cfg), make_env(cfg)
-        self.her = parse_her(cfg.her, **cfg.her_options)
-        obs_space = agent_obs_space(self.env.single_observation_space, self.her is not None)
-        self.agent = MAKERS[cfg.algo](cfg.agent, obs_space, self.env.single_action_space)
-        self.learner = LEARNERS[cfg.algo](self.agent, cfg.seed_path, cfg.update_loop, self.her)
+        self.parts = build_run(cfg, self.env.single_observation_space, self.env.single_action_space)
+        self.her, self.agent, self.learner = self.parts.her, self.parts.agent, self.parts.learner
         act = over_seeds(functools.partial(act_per_env, self.agent), cfg.seed_path)
         self.collector = Collector(self.env, act, cfg.seeds, goals=self.her is not None)
         self.eval_act = over_seeds(functools.partial(deterministic_act, self.agent), cfg.seed_path)
@@ -147,15 +118,11 @@ class Trainer:
         self.last_season_s: float | None = None  # wall time of the last season run here
 
     def initial_state(self) -> LearnerState:
-        example = example_transition(
-            self.env.single_observation_space, self.env.single_action_space
-        )
-        return initial_learner_state(self.config, self.agent, self.learner, example, self.her)
+        return self.parts.initial_state()
 
     def restore(self) -> LearnerState:
         """The latest complete checkpoint (falling back past a corrupt one)."""
-        target = jax.eval_shape(self.initial_state)
-        _, state, meta = self.checkpoints.restore(target)
+        _, state, meta = self.checkpoints.restore(self.parts.state_shape())
         self.counters = Counters.from_meta(meta["counters"])
         return state
 
@@ -256,7 +223,6 @@ class Trainer:
         c.score_sum = c.score_sum + np.nan_to_num(score)
         c.val_sum = c.val_sum + val
         c.wall_time += time.perf_counter() - start
-        losses = {("alpha" if k == "alpha/value" else k): v for k, v in losses.items()}
         return {
             "env_steps": c.env_steps.copy(),
             "episodes": c.episodes.copy(),
@@ -303,51 +269,9 @@ def collect_in_segments(
     return state, running.sac_updates - counters.sac_updates, seconds
 
 
-def initial_learner_state(
-    config: RunConfig, agent: Any, learner: Any, example: Transition, her: HERConfig | None
-) -> LearnerState:
-    """The fresh seed-stacked ``[S]`` learner state of a run (also the ``jax.eval_shape``
-    target a checkpoint restores into).
-
-    Args:
-        config: the run config (seed, seeds, envs per seed, seed path).
-        agent: the agent built for the run (``MAKERS[algo]``).
-        learner: its learner (``LEARNERS[algo]``), which sizes the replay buffer.
-        example: one transition of the env's plain observations (:func:`example_transition`).
-        her: the parsed HER config, or None without HER.
-    """
-    keys = jax.random.split(jax.random.key(config.seed), 2 * config.seeds)
-    agent_state = over_seeds(agent.init, config.seed_path)(keys[: config.seeds])
-    buffer = jax.vmap(lambda _: learner.init_buffer(example, config.envs_per_seed))(
-        np.arange(config.seeds)
-    )
-    success = {}
-    if her is not None:
-        store = success_init(example.obs.shape, her.success_capacity)
-        success = jax.tree.map(lambda x: jnp.stack([x] * config.seeds), store)
-    return LearnerState(agent=agent_state, buffer=buffer, success=success, key=keys[config.seeds :])
-
-
-def agent_obs_space(space: gymnasium.spaces.Box, goals: bool) -> gymnasium.spaces.Box:
-    """The env's observation space, or (state, goal) pairs of it for HER."""
-    if not goals:
-        return space
-    low, high = (np.stack([bound] * 2) for bound in (space.low, space.high))
-    return gymnasium.spaces.Box(low, high, (2, *space.shape), space.dtype)
-
-
 def _act_keys(state: LearnerState) -> jax.Array:
     """Acting keys ``[S]``, folded from the learner keys so acting and updates never share."""
     return jax.vmap(lambda k: jax.random.fold_in(k, 1))(state.key)
-
-
-def example_transition(
-    obs_space: gymnasium.spaces.Box, action_space: gymnasium.spaces.Box
-) -> Transition:
-    """One zero transition of one env's spaces (shapes and dtypes for the buffers)."""
-    obs = np.zeros(obs_space.shape, obs_space.dtype)
-    action = np.zeros(action_space.shape, np.float32)
-    return Transition(obs, action, np.float32(0), obs, np.bool_(False), np.bool_(False))
 
 
 def install_signal_handlers(trainer: Trainer) -> None:

@@ -135,6 +135,8 @@ def test_update_traces_once_and_keeps_structure(case):
     assert all(bool(jnp.all(jnp.isfinite(leaf))) for leaf in jax.tree.leaves(new)
                if jnp.issubdtype(leaf.dtype, jnp.floating))  # fmt: skip
     assert metrics and all(np.isfinite(float(v)) for v in metrics.values())
+    # The metric columns of metrics.csv are the agent's metric_names (training.loop).
+    assert tuple(sorted(metrics)) == tuple(sorted(agent.metric_names))
 
 
 def test_same_key_same_result_other_key_differs(case):

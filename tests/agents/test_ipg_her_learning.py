@@ -8,7 +8,6 @@ with HER ``future`` batches, ``evaluate``) without the CSV/checkpoint shell of `
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import time
 
@@ -16,14 +15,12 @@ import jax
 import pytest
 from probe import TRAIN_STEP_SIZE, reach_ipg_config
 
-from jaxvis.agents import make_ipg
 from jaxvis.envs.vector import make_vector_env
-from jaxvis.replay.her import parse_her
+from jaxvis.training.build import build_run
 from jaxvis.training.collect import WHOLE_SEASON, Collector, act_per_env
 from jaxvis.training.config import RunConfig
 from jaxvis.training.evaluation import deterministic_act, evaluate
-from jaxvis.training.learners import Counters, IPGLearner
-from jaxvis.training.loop import agent_obs_space, example_transition, initial_learner_state
+from jaxvis.training.learners import Counters
 from jaxvis.training.seeds import over_seeds
 
 GOAL_REACH = "jaxvis/ImageReachGoal-v0"
@@ -45,16 +42,14 @@ SUCCESS_THRESHOLD = 0.13
 @pytest.mark.slow
 @pytest.mark.learning
 def test_ipg_her_future_learns_image_reach_with_a_goal_image():
-    her = dataclasses.replace(parse_her("future"), threshold=THRESHOLD_H)
     env = make_vector_env(GOAL_REACH, 1, ENVS, workers=1, env_kwargs={"step_size": TRAIN_STEP_SIZE})
     eval_env = make_vector_env(GOAL_REACH, 1, 10, workers=1)
     config = reach_ipg_config(ENVS, STEPS, epochs=4, replay_batch=64, goal_conditioned=True)
-    run = RunConfig(algo="ipg", her="future", env=GOAL_REACH, envs_per_seed=ENVS,
-                    season_steps=ENVS * STEPS, agent=config)  # fmt: skip
-    spaces = env.single_observation_space, env.single_action_space
-    agent = make_ipg(config, agent_obs_space(spaces[0], goals=True), spaces[1])
-    learner = IPGLearner(agent, "sequential", "auto", her)
-    state = initial_learner_state(run, agent, learner, example_transition(*spaces), her)
+    run_config = RunConfig(algo="ipg", her="future", her_threshold=THRESHOLD_H, env=GOAL_REACH,
+                           envs_per_seed=ENVS, season_steps=ENVS * STEPS, seed_path="sequential",
+                           agent=config)  # fmt: skip
+    run = build_run(run_config, env.single_observation_space, env.single_action_space)
+    agent, learner, state = run.agent, run.learner, run.initial_state()
     collector = Collector(env, over_seeds(functools.partial(act_per_env, agent)), 1, goals=True)
     start = time.perf_counter()
     try:

@@ -195,7 +195,7 @@ def test_update_keeps_structure_shapes_dtypes_and_traces_once():
     assert jax.tree.structure(new) == jax.tree.structure(state)
     assert int(new.step) == 3
     expected = {"critic/loss", "critic/q_mean", "actor/loss", "actor/entropy"}
-    assert set(metrics) == expected | {"alpha/loss", "alpha/value"}
+    assert set(metrics) == expected | {"alpha/loss", "alpha"}
     assert all(np.isfinite(float(v)) for v in metrics.values())
 
 
@@ -250,7 +250,7 @@ def test_fixed_alpha_stays_at_its_initial_value():
     for i in range(3):
         state, metrics = update(state, make_batch(i), jax.random.key(i))
     np.testing.assert_array_equal(state.log_alpha, jnp.log(jnp.float32(0.5)))
-    np.testing.assert_allclose(metrics["alpha/value"], 0.5, rtol=1e-6)
+    np.testing.assert_allclose(metrics["alpha"], 0.5, rtol=1e-6)
     learned = default_agent()
     moved, _ = jitted_update(learned)(
         learned.init(jax.random.key(0)), make_batch(), jax.random.key(0)

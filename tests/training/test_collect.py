@@ -14,9 +14,9 @@ import pytest
 from jaxvis.agents import PPOConfig, make_ppo
 from jaxvis.envs.vector import make_vector_env
 from jaxvis.networks import NetworkConfig
+from jaxvis.training.build import agent_obs_space
 from jaxvis.training.collect import Collector, Segment, act_per_env, episode_stats
 from jaxvis.training.evaluation import deterministic_act, evaluate
-from jaxvis.training.loop import agent_obs_space
 from jaxvis.training.seeds import over_seeds
 
 SEEDS, ENVS, STEPS = 2, 2, 24

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import partial
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import chex
 import gymnasium
@@ -200,6 +200,11 @@ class IPGAgent:
     ``BatchT = IPGBatch``.
     """
 
+    # The names of update's metrics (a season's means over its epochs), in metrics.csv order.
+    metric_names: ClassVar[tuple[str, ...]] = (
+        "actor/loss", "actor/q_mu", "actor/approx_kl", "actor/clip_fraction", "actor/entropy",
+        "baseline/loss", "critic/loss", "update/epochs",
+    )  # fmt: skip
     config: IPGConfig
     networks: Networks
     actor_optimizer: optax.GradientTransformation

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import partial
+from typing import ClassVar
 
 import chex
 import gymnasium
@@ -86,6 +87,11 @@ class PPOAgent:
     ``BatchT = Transition [T, E]``.
     """
 
+    # The names of update's metrics (a season's means over its epochs), in metrics.csv order.
+    metric_names: ClassVar[tuple[str, ...]] = (
+        "actor/loss", "actor/approx_kl", "actor/clip_fraction", "actor/entropy",
+        "baseline/loss", "update/epochs",
+    )  # fmt: skip
     config: PPOConfig
     networks: Networks
     actor_optimizer: optax.GradientTransformation

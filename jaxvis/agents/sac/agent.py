@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import ClassVar
 
 import chex
 import flax.struct
@@ -150,6 +151,10 @@ class SACAgent:
     ``[B, A]``; ``update`` takes a replay ``Transition [B]``.
     """
 
+    # The names of update's metrics, in the order metrics.csv gives them.
+    metric_names: ClassVar[tuple[str, ...]] = (
+        "critic/loss", "critic/q_mean", "actor/loss", "actor/entropy", "alpha/loss", "alpha",
+    )  # fmt: skip
     config: SACConfig
     networks: Networks
     obs_shape: tuple[int, ...]
@@ -192,8 +197,9 @@ class SACAgent:
         """One gradient step: critic, actor, temperature, then polyak (module docstring).
 
         Returns:
-            The new state and metrics 'critic/loss', 'critic/q_mean', 'actor/loss',
-            'actor/entropy' (``-mean log pi``), 'alpha/loss', 'alpha/value' (before the step).
+            The new state and the metrics :attr:`metric_names`: 'critic/loss',
+            'critic/q_mean', 'actor/loss', 'actor/entropy' (``-mean log pi``), 'alpha/loss'
+            and 'alpha' (the temperature before the step).
         """
         self._check_batch(batch)
         target_key, actor_key = jax.random.split(key)
@@ -232,7 +238,8 @@ class SACAgent:
         metrics = {
             **critic_metrics,
             **prefixed({"loss": a_loss, "entropy": -jnp.mean(log_pi)}, "actor"),
-            **prefixed({"loss": t_loss, "value": alpha}, "alpha"),
+            "alpha/loss": t_loss,
+            "alpha": alpha,
         }
         return new_state, metrics
 
