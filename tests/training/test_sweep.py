@@ -138,7 +138,7 @@ def test_run_argv_builds_new_runs_and_resumes(tmp_path):
     # The point's envs per seed, not run.py's auto count (points may share the machine).
     assert argv[argv.index("--envs-per-seed") + 1] == "1"
     resume = run_argv(point, tmp_path / "run", "started")
-    assert resume[2:] == ["--resume", str(tmp_path / "run"), "--seasons", "35"]
+    assert resume[3:] == ["--resume", str(tmp_path / "run"), "--seasons", "35"]
 
 
 def test_a_directory_of_another_config_is_refused(tmp_path):
