@@ -64,3 +64,12 @@ def tiny_runs(tmp_path_factory) -> dict[str, Path]:
     for name, code in codes.items():
         assert code == 0, (root / f"{name}.log").read_text()[-3000:]
     return {name: root / name for name in extras}
+
+
+def pytest_collection_modifyitems(config, items):
+    """pytest-xdist groups (``--dist loadgroup`` in pyproject.toml): one group per test file,
+    so a file's module fixtures are built once, except that every test reading the tiny runs
+    joins one group, so the session fixture trains them once rather than once per worker."""
+    for item in items:
+        shared = "tiny_runs" in item.fixturenames
+        item.add_marker(pytest.mark.xdist_group("tiny_runs" if shared else item.path.name))
