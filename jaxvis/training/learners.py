@@ -44,7 +44,7 @@ from jaxvis.replay.her import (
 )
 from jaxvis.training.collect import WHOLE_SEASON, SeasonCollection, Segment, plain
 from jaxvis.training.seeds import over_seeds, seed_slice, stack_seeds
-from jaxvis.training.updates import make_update
+from jaxvis.training.updates import keep_stopped, make_update
 from jaxvis.types import Metrics, Transition
 
 
@@ -392,7 +392,7 @@ class SACLearner:
             agent, metrics = self._update_some(learner.agent, batch, update_key, active)
             # A seed sitting this step out keeps its key, so its draws never depend on how
             # many steps the other seeds ran.
-            key = _where_seeds(jnp.asarray(active), key, learner.key)
+            key = keep_stopped(jnp.asarray(~active), learner.key, key)
         return learner.replace(agent=agent, key=key), {**metrics, **her_metrics(self.her, batches)}
 
     def _update_some(self, agent: Any, batch: Transition, keys: jax.Array, active: np.ndarray):
@@ -426,12 +426,6 @@ def split_evenly(total: np.ndarray, live: np.ndarray) -> np.ndarray:
     rank = np.cumsum(live, axis=1) - 1  # each env's place among its seed's live envs
     base, extra = np.divmod(np.asarray(total, np.int64), np.maximum(live.sum(axis=1), 1))
     return np.where(live, base[:, None] + (rank < extra[:, None]), 0).reshape(-1)
-
-
-@jax.jit
-def _where_seeds(chosen: jax.Array, new: jax.Array, old: jax.Array) -> jax.Array:
-    """Per seed: ``new`` where ``chosen`` (bool ``[S]``), else ``old``."""
-    return jnp.where(chosen, new, old)
 
 
 @jax.jit

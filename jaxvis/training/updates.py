@@ -55,7 +55,7 @@ def _stack_epochs(metrics: list[Metrics], axis: int) -> Metrics:
 
 
 @jax.jit
-def _keep_stopped(stopped: jax.Array, old: Any, new: Any) -> Any:
+def keep_stopped(stopped: jax.Array, old: Any, new: Any) -> Any:
     """Per seed (leading axis): the old state where ``stopped`` [S], else the new one."""
     return jax.tree.map(
         lambda o, n: jnp.where(stopped.reshape(-1, *[1] * (n.ndim - 1)), o, n), old, new
@@ -87,7 +87,7 @@ class HostEpochs:
                 continue
             if stopped is None:
                 stopped = jnp.zeros(jax.tree.leaves(epoch_metrics)[0].shape, bool)
-            state = _keep_stopped(stopped, state, new_state) if self.axis else new_state
+            state = keep_stopped(stopped, state, new_state) if self.axis else new_state
             metrics.append({**epoch_metrics, EPOCH_RAN: (~stopped).astype(jnp.float32)})
             stopped = stopped | self.stop(epoch_metrics)
             if bool(jnp.all(stopped)):
