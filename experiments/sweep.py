@@ -6,11 +6,14 @@
         --seeds 3 --seasons 4 --season-steps 256 --eval-episodes 10   # a reduced protocol
     python experiments/sweep.py CONFIG --ray local        # points as tasks on a local Ray
     python experiments/sweep.py CONFIG --ray HOST:6379    # ... or on a Ray cluster
+    python experiments/sweep.py CONFIG --seed-block 1 --max-hours 2   # a time-boxed chunk
 
-Points run into ``--out`` (default ``sweeps/<name>``): ``<out>/<point>/`` is the point's run
-directory, ``<out>/<point>.log`` its console output and ``<out>/sweep.json`` the statuses.
-Invoking it again skips the finished points and resumes the others from their checkpoints.
-Ray is an optional extra: ``pip install -e '.[ray]'``.
+Runs live in the point store (``--store``, default ``sweeps/store``), one directory per
+distinct configuration holding its seed blocks ``seeds-A-Z/`` and their logs; ``<out>/<point>``
+(default ``sweeps/<name>/<point>``) links to it and ``<out>/sweep.json`` records every block's
+attempts. Invoking it again skips the finished blocks and resumes the others from their
+checkpoints; exit status 75 means the deadline came first. Ray is an optional extra:
+``pip install -e '.[ray]'``.
 """
 
 from __future__ import annotations
@@ -21,10 +24,12 @@ import sys
 from pathlib import Path
 from typing import NoReturn
 
-from jaxvis.training.config import parse_set_override
-from jaxvis.training.sweep import load_sweep, point_status, run_sweep
+from jaxvis.training.config import split_set_override
+from jaxvis.training.sweep import block_name, block_status, load_sweep, method_dir, run_sweep
 
-OVERRIDES = ("seeds", "envs_per_seed", "workers", "seasons", "season_steps", "eval_episodes")
+OVERRIDES = (
+    "seeds", "envs_per_seed", "workers", "seasons", "season_steps", "eval_episodes", "seed_block",
+)  # fmt: skip
 
 
 class _Parser(argparse.ArgumentParser):
@@ -45,6 +50,11 @@ def make_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     parser.add_argument("--only", action="append", metavar="NAME", help="run only these points")
     parser.add_argument("--out", type=Path, help="sweep directory (default sweeps/<name>)")
+    parser.add_argument("--store", type=Path, help="point store (default <out>/../store)")
+    parser.add_argument(
+        "--max-hours", type=float, metavar="H",
+        help="stop before a season that would end later than H hours from now (exit 75)",
+    )  # fmt: skip
     parser.add_argument("--ray", metavar="ADDRESS", help="run points as Ray tasks ('local')")
     parser.add_argument("--list", action="store_true", help="print the points and exit")
     return parser
@@ -53,14 +63,7 @@ def make_parser() -> argparse.ArgumentParser:
 def overrides_of(args: argparse.Namespace) -> dict:
     """The sweep-wide option overrides the command line gives."""
     options = {name: getattr(args, name) for name in OVERRIDES if getattr(args, name) is not None}
-    pairs = {}
-    for text in args.set:
-        # run.py's parser: it checks the key path and reads the value as YAML.
-        value = parse_set_override(text)
-        key = text.partition("=")[0].strip()
-        for part in key.split("."):
-            value = value[part]
-        pairs[key] = value
+    pairs = dict(split_set_override(text) for text in args.set)  # run.py's reading of --set
     return {**options, "set": pairs} if pairs else options
 
 
@@ -74,12 +77,18 @@ def main(argv: list[str] | None = None) -> int:
                 raise ValueError(f"--only {unknown}: no such points in {str(args.config)!r}")
             chosen = tuple(p for p in sweep.points if p.name in args.only)
             sweep = dataclasses.replace(sweep, points=chosen)
+        if args.max_hours is not None and not args.max_hours > 0:
+            raise ValueError(f"--max-hours {args.max_hours} is not allowed; allowed: hours > 0")
         out = args.out or Path("sweeps") / sweep.name
+        store = args.store or out.parent / "store"
         if args.list:
             for point in sweep.points:
-                print(f"{point.name}: {point_status(point, out / point.name)} {point.options}")
+                method = method_dir(store, point)
+                blocks = [f"{block_name(c)} {block_status(c, method / block_name(c))}"
+                          for c in point.blocks()]  # fmt: skip
+                print(f"{point.name}: {', '.join(blocks)} {point.options}")
             return 0
-        return run_sweep(sweep, out, args.ray)
+        return run_sweep(sweep, out, args.ray, args.max_hours, store)
     except ValueError as error:
         print(f"sweep.py: error: {error}", file=sys.stderr)
         return 2

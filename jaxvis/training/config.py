@@ -309,17 +309,26 @@ def parse_set_override(text: str) -> dict[str, Any]:
 
     The value is read as a YAML scalar or flow list (``3``, ``1.0e-3``, ``true``, ``[16, 32]``).
     """
+    return dotted_override(*split_set_override(text))
+
+
+def split_set_override(text: str) -> tuple[str, Any]:
+    """``'agent.gamma=0.9'`` -> ``('agent.gamma', 0.9)``: the value read as YAML."""
     key, sep, raw = text.partition("=")
-    parts = key.strip().split(".")
-    if not sep or not all(parts):
+    key = key.strip()
+    if not sep or not all(key.split(".")):
         raise ValueError(f"--set {text!r}: expected key.path=value, e.g. agent.gamma=0.99")
     try:
-        value = yaml.safe_load(raw)
+        return key, yaml.safe_load(raw)
     except yaml.YAMLError as error:
         raise ValueError(f"--set {text!r}: the value is not valid YAML: {error}") from error
-    nested: dict[str, Any] = {parts[-1]: value}
-    for part in reversed(parts[:-1]):
-        nested = {part: nested}
+
+
+def dotted_override(key: str, value: Any) -> dict[str, Any]:
+    """``('agent.network.arch', 2)`` -> ``{'agent': {'network': {'arch': 2}}}``."""
+    nested: dict[str, Any] = {}
+    for part in reversed(key.split(".")):
+        nested = {part: nested or value}
     return nested
 
 
@@ -344,6 +353,8 @@ def requested_overrides(options: Mapping[str, Any]) -> dict[str, Any]:
     if options.get("config") is not None:
         layers.append(load_override_file(options["config"]))
     layers.extend(parse_set_override(text) for text in options.get("set") or ())
+    # Already parsed ``set`` pairs (a sweep file's ``set`` mapping) come after the strings.
+    layers.extend(dotted_override(k, v) for k, v in (options.get("set_values") or {}).items())
     merged = merge_overrides(*layers)
     env = merged.get("env")
     if isinstance(env, str):
@@ -369,7 +380,8 @@ def build_run_config(options: Mapping[str, Any]) -> RunConfig:
     """The RunConfig from flat CLI options (keys as ``argparse`` dests; None = not given).
 
     Keys: ``preset`` ('code' | 'paper-table'), ``config`` (a file path), ``set`` (a list of
-    ``key=value`` strings), the network options of ``NETWORK_OPTIONS`` and the RunConfig fields
+    ``key=value`` strings), ``set_values`` (a mapping of dotted keys to parsed values, applied
+    after ``set``), the network options of ``NETWORK_OPTIONS`` and the RunConfig fields
     of ``RUN_OPTIONS``. See the module docstring for the order.
     """
     requested = requested_overrides(options)
@@ -414,6 +426,19 @@ def config_from_dict(data: Mapping[str, Any]) -> RunConfig:
     agent.pop("season_steps", None)
     base = RunConfig(algo=algo, agent=cls())
     return apply_overrides(base, {**fields, "agent": agent})
+
+
+# RunConfig fields that say how much of a method was run, or how, not which method it is: runs
+# whose configs differ only in these are seed blocks of one method (docs/protocol.md §17).
+NOT_THE_METHOD = ("seed", "seeds", "seasons", "workers", "checkpoint_every", "seed_path")
+
+
+def method_key(config: RunConfig) -> str:
+    """The canonical JSON of ``config`` without :data:`NOT_THE_METHOD`: equal keys mean the
+    same method, so their runs' seeds pool (``experiments/plot.py``) and a sweep runs one of
+    them (``jaxvis.training.sweep``)."""
+    data = {k: v for k, v in config_to_dict(config).items() if k not in NOT_THE_METHOD}
+    return json.dumps(data, sort_keys=True)
 
 
 def write_config(config: RunConfig, run_dir: str | Path) -> Path:

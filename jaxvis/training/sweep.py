@@ -20,23 +20,50 @@ the sweep command's own overrides (``--seeds``, ``--seasons``, ... and ``--set``
 winning; ``set`` is a mapping ``{dotted.key: value}`` of ``run.py --set`` overrides. Every
 point is built into a :class:`RunConfig` at expansion, so a bad file fails before any run.
 
-A point's run directory is ``<sweep dir>/<name>``. It is *finished* when its checkpoint of the
-last season is sealed (``jaxvis.checkpoint`` writes the manifest last), *started* when it has a
-``config.json`` (it is then resumed with ``run.py --resume``), and *pending* otherwise.
+**Seed blocks.** ``seed_block: B`` (or ``sweep.py --seed-block B``) runs a point's ``seeds``
+as blocks of B seeds (the last may be smaller), each its own run directory ``seeds-A-Z``
+(global seeds A..Z), so one block fits a time box and its metrics can be kept as soon as it
+ends; ``experiments/plot.py`` pools the blocks of a method again. Without it a point is one
+block of all its seeds.
+
+**The point store.** Run directories live in a store (default ``<sweep dir>/../store``, that
+is ``sweeps/store``) under one directory per *method*: the resolved config without the fields
+that only say how much of it ran or how (``config.method_key``), so the same configuration
+listed by several points or sweep files runs once. ``<sweep dir>/<name>`` is a relative
+symlink to the point's method directory, which holds its blocks and their logs
+(``seeds-A-Z.log``).
+
+A block is *finished* when its sealed checkpoints (``jaxvis.checkpoint`` writes the manifest
+last) reach the point's ``seasons``, *started* when it has a ``config.json`` and *pending*
+otherwise. The sweep writes a pending block's ``config.json`` and always runs
+``run.py --resume DIR --seasons N`` (a resume without a checkpoint starts from scratch), so the
+run gets the exact config the sweep built, not options re-parsed from a command line; a larger
+``seasons`` extends a finished block. ``<sweep dir>/sweep.json`` keeps every block's attempts
+(start time, exit code, wall seconds) across invocations.
+
+**Deadlines and signals.** ``max_hours`` gives each started run the time left until the
+sweep's deadline (``run.py --max-hours``: it stops before a season that would not finish, after
+saving, with exit 75), and no run starts after it; the sweep then exits 75. SIGINT/SIGTERM
+write ``<sweep dir>/.stop``; every running point's :func:`run_point` polls it and passes the
+signal to its run, which saves its season (local and Ray alike, on any node that shares the
+directory); points not yet started do not start, and the sweep exits 128 + signal.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import datetime
+import fcntl
+import hashlib
 import itertools
 import json
 import os
 import signal
 import subprocess
 import sys
-import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -49,17 +76,21 @@ from jaxvis.training.config import (
     RUN_OPTIONS,
     RunConfig,
     build_run_config,
-    config_to_dict,
+    method_key,
     read_config,
+    write_config,
 )
+from jaxvis.training.loop import EX_TEMPFAIL
 
 # A point runs as this command plus run.py's options (jaxvis.training.run is run.py).
 RUN_COMMAND = (sys.executable, "-m", "jaxvis.training.run")
 
-POINT_OPTIONS = (*RUN_OPTIONS, *NETWORK_OPTIONS, "preset", "set")
+POINT_OPTIONS = (*RUN_OPTIONS, *NETWORK_OPTIONS, "preset", "set", "seed_block")
 FILE_KEYS = ("name", "description", "base", "points", "grid")
 STATE_FILENAME = "sweep.json"
+STOP_FILENAME = ".stop"
 STATUSES = ("pending", "started", "finished")
+POLL_S = 0.5  # how often a running point looks for the stop file
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,6 +100,18 @@ class SweepPoint:
     name: str
     options: dict[str, Any]  # run.py option dests -> values; 'set' maps dotted keys
     config: RunConfig
+
+    def blocks(self) -> tuple[RunConfig, ...]:
+        """The point's seed blocks: ``config`` with ``seed``/``seeds`` of each block of
+        ``seed_block`` seeds (all of them when it is not given), in seed order."""
+        config = self.config
+        size = self.options.get("seed_block") or config.seeds
+        return tuple(
+            dataclasses.replace(
+                config, seed=config.seed + start, seeds=min(size, config.seeds - start)
+            )
+            for start in range(0, config.seeds, size)
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,6 +137,9 @@ def normalise_options(source: str, options: Any) -> dict[str, Any]:
         _fail(source, f"unknown options {unknown}; allowed: {', '.join(POINT_OPTIONS)}, name")
     if "set" in normal and not isinstance(normal["set"], Mapping):
         _fail(source, f"'set' must map dotted keys to values, got {normal['set']!r}")
+    block = normal.get("seed_block")
+    if block is not None and (isinstance(block, bool) or not isinstance(block, int) or block < 1):
+        _fail(source, f"seed_block={block!r} is not allowed; allowed: an int >= 1")
     return normal
 
 
@@ -122,10 +168,9 @@ def _text(value: Any) -> str:
 
 
 def build_options(options: Mapping[str, Any]) -> RunConfig:
-    """The RunConfig of a point's options (``run.py``'s parsing, ``set`` as a mapping)."""
-    flat = {key: value for key, value in options.items() if key not in ("set", "name")}
-    flat["set"] = [f"{key}={json.dumps(value)}" for key, value in options.get("set", {}).items()]
-    return build_run_config(flat)
+    """The RunConfig of a point's options (``run.py``'s parsing, ``set`` as parsed values)."""
+    flat = {k: v for k, v in options.items() if k not in ("set", "name", "seed_block")}
+    return build_run_config({**flat, "set_values": options.get("set", {})})
 
 
 def expand(data: Mapping[str, Any], source: str, overrides: Mapping[str, Any] = ()) -> Sweep:
@@ -189,45 +234,59 @@ def load_sweep(path: str | Path, overrides: Mapping[str, Any] = ()) -> Sweep:
     return expand(data, str(path), overrides)
 
 
-def point_status(point: SweepPoint, run_dir: Path) -> str:
+def block_name(config: RunConfig) -> str:
+    """``seeds-A-Z``: the run directory name of the block of global seeds A..Z."""
+    return f"seeds-{config.seed}-{config.seed + config.seeds - 1}"
+
+
+def method_dir(store: Path, point: SweepPoint) -> Path:
+    """The store directory of the point's method: ``<store>/<first point name>-<digest>``,
+    found by the digest of ``method_key`` whichever point or sweep file made it first."""
+    digest = hashlib.sha256(method_key(point.config).encode()).hexdigest()[:12]
+    found = sorted(store.glob(f"*-{digest}"))
+    return found[0] if found else store / f"{point.name}-{digest}"
+
+
+def link_point(directory: Path, point: SweepPoint, method: Path) -> None:
+    """Makes ``<directory>/<point>`` a relative symlink to ``method`` (re-pointing a link of
+    an earlier config of the point; that run stays in the store)."""
+    link = directory / point.name
+    target = os.path.relpath(method, directory)
+    if link.is_symlink():
+        if os.readlink(link) == target:
+            return
+        link.unlink()
+    elif link.exists():
+        raise ValueError(
+            f"{str(link)!r} is a run directory, not a link into the point store; move it away "
+            "or give the sweep another --out"
+        )
+    link.symlink_to(target, target_is_directory=True)
+
+
+def sealed_seasons(run_dir: Path) -> int:
+    """The last season with a sealed checkpoint in ``run_dir`` (0: none)."""
+    steps = [int(p.parent.name) for p in (run_dir / "checkpoints").glob(f"*/{MANIFEST}")
+             if p.parent.name.isdigit()]  # fmt: skip
+    return max(steps, default=0)
+
+
+def block_status(config: RunConfig, run_dir: Path) -> str:
     """``'finished'``, ``'started'`` or ``'pending'`` (module docstring).
 
     Raises:
-        ValueError: the directory holds a run of another config (seasons may differ: a
-            larger ``seasons`` extends a finished run).
+        ValueError: the directory holds a run of another config (only seasons may differ).
     """
     if not (run_dir / CONFIG_FILENAME).is_file():
         return "pending"
-    saved = config_to_dict(read_config(run_dir))
-    wanted = config_to_dict(point.config)
-    if {**saved, "seasons": None} != {**wanted, "seasons": None}:
+    saved = read_config(run_dir)
+    same_seeds = (saved.seed, saved.seeds) == (config.seed, config.seeds)
+    if method_key(saved) != method_key(config) or not same_seeds:
         raise ValueError(
-            f"{str(run_dir)!r} holds a run of another config than point {point.name!r}; "
-            "move it away or give the sweep another --out"
+            f"{str(run_dir)!r} holds a run of another config; move it away or give the sweep "
+            "another --store"
         )
-    sealed = run_dir / "checkpoints" / str(point.config.seasons) / MANIFEST
-    return "finished" if sealed.is_file() else "started"
-
-
-def run_argv(point: SweepPoint, run_dir: Path, status: str) -> list[str]:
-    """The ``run.py`` command of a point: a new run, or ``--resume`` of a started one (with
-    ``--seasons``, which may extend a finished one)."""
-    command = list(RUN_COMMAND)
-    if status != "pending":
-        return [*command, "--resume", str(run_dir), "--seasons", str(point.config.seasons)]
-    for key, value in point.options.items():
-        flag = "--" + key.replace("_", "-")
-        if key == "set":
-            command += [arg for k, v in value.items() for arg in ("--set", f"{k}={json.dumps(v)}")]
-        elif key == "lstm":
-            command += [flag] if value else []
-        elif key != "name":
-            command += [flag, str(value)]
-    if "envs_per_seed" not in point.options:
-        # The point's config (RunConfig's 1 unless the file sets it), not run.py's auto count,
-        # which assumes the whole machine while points may run side by side.
-        command += ["--envs-per-seed", str(point.config.envs_per_seed)]
-    return [*command, "--out", str(run_dir)]
+    return "finished" if sealed_seasons(run_dir) >= config.seasons else "started"
 
 
 def cpus_needed(config: RunConfig) -> int:
@@ -238,137 +297,282 @@ def cpus_needed(config: RunConfig) -> int:
     return workers + 1
 
 
+@dataclasses.dataclass(frozen=True)
+class Task:
+    """One block to run: ``name`` is ``<point>/<block>``."""
+
+    name: str
+    run_dir: Path
+    argv: tuple[str, ...]  # run.py --resume DIR --seasons N (the deadline is added at start)
+    log: Path
+    cpus: int
+
+
 @dataclasses.dataclass
 class SweepBook:
-    """``<sweep dir>/sweep.json``: each point's status, exit code and wall time (a report;
-    the run directories are the truth a re-run reads)."""
+    """``<sweep dir>/sweep.json``: per block its method directory, status and every attempt
+    (a report that grows across invocations; the run directories are the truth a re-run
+    reads)."""
 
-    directory: Path
-    sweep: Sweep
+    path: Path
+    sweep_name: str
 
     def __post_init__(self) -> None:
-        self.entries = {
-            p.name: {"options": p.options, "status": None, "exit_code": None, "wall_s": None}
-            for p in self.sweep.points
-        }
+        try:
+            self.blocks = json.loads(self.path.read_text())["blocks"]
+        except (OSError, ValueError, KeyError, TypeError):
+            self.blocks = {}  # none yet (or unreadable: it is only a report)
 
     def record(self, name: str, **fields: Any) -> None:
-        self.entries[name].update(fields)
-        path = self.directory / STATE_FILENAME
-        temporary = path.with_suffix(".json.tmp")
+        self.blocks.setdefault(name, {"attempts": []}).update(fields)
+        self._write()
+
+    def attempt(self, name: str, **fields: Any) -> None:
+        self.blocks[name]["attempts"].append(fields)
+        self._write()
+
+    def _write(self) -> None:
+        temporary = self.path.with_suffix(".json.tmp")
         temporary.write_text(
-            json.dumps({"sweep": self.sweep.name, "points": self.entries}, indent=1)
+            json.dumps({"sweep": self.sweep_name, "blocks": self.blocks}, indent=1)
         )
-        os.replace(temporary, path)  # atomic: an interrupted sweep never leaves half a file
+        os.replace(temporary, self.path)  # atomic: an interrupted sweep never leaves half a file
 
 
-Todo = list[tuple[SweepPoint, list[str], str]]  # (point, run.py argv, log path)
-OnDone = Callable[[str, int, float, int], bool]  # (name, exit code, wall s, signal) -> go on?
-
-
-def plan(sweep: Sweep, directory: Path, book: SweepBook) -> Todo:
-    """The unfinished points with their commands; records every point's status."""
-    todo = []
+def plan(sweep: Sweep, directory: Path, store: Path, book: SweepBook) -> list[Task]:
+    """Links every point into the store and returns the unfinished blocks, each once, with
+    its command; writes a pending block's config.json and records every block's status."""
+    tasks: dict[Path, Task] = {}
     for point in sweep.points:
-        run_dir = directory / point.name
-        status = point_status(point, run_dir)
-        book.record(point.name, status=status)
-        if status != "finished":
-            log = str(directory / f"{point.name}.log")
-            todo.append((point, run_argv(point, run_dir, status), log))
-    return todo
+        method = method_dir(store, point)
+        link_point(directory, point, method)
+        for config in point.blocks():
+            run_dir = method / block_name(config)
+            name = f"{point.name}/{run_dir.name}"
+            status = block_status(config, run_dir)
+            book.record(name, status=status, run_dir=os.path.relpath(run_dir, directory))
+            if status == "finished" or run_dir in tasks:
+                continue
+            if status == "pending":
+                write_config(config, run_dir)
+            argv = (*RUN_COMMAND, "--resume", str(run_dir), "--seasons", str(config.seasons))
+            log = method / f"{run_dir.name}.log"
+            tasks[run_dir] = Task(name, run_dir, argv, log, cpus_needed(config))
+    return list(tasks.values())
 
 
-def run_point(argv: Sequence[str], log_path: str) -> tuple[int, float, int]:
-    """Runs one point's ``run.py`` command, its output appended to ``log_path``; returns
-    ``(exit status, wall seconds, signal received or 0)``. SIGINT and SIGTERM received
-    meanwhile are passed on to the run, which saves its last season and exits 128 + signal
-    (``training/loop.py``); waiting for it instead of killing it is what keeps the interrupted
-    season's checkpoint. The signal is returned as well because a run signalled in its last
-    season finishes it and exits 0, and the sweep must still stop there.
-    Module-level so that Ray can ship it to a worker."""
+CLAIMS_FILENAME = "jaxvis-cpu-claims.json"
+
+
+@contextlib.contextmanager
+def claimed_cpus(count: int, claims_dir: Path | None = None) -> Iterator[list[int] | None]:
+    """Claims ``count`` of this node's allowed CPUs for the calling process, so points that
+    share a node (Ray tasks) do not share cores; yields their ids, or None (no pinning) when
+    fewer are free. Claims live in ``claims_dir/jaxvis-cpu-claims.json`` (default: the
+    system's temporary directory), guarded by ``flock``; the claims of dead processes lapse."""
+    path = Path(claims_dir or os.environ.get("TMPDIR", "/tmp")) / CLAIMS_FILENAME
+    me = os.getpid()
+
+    def update(change: Callable[[dict[str, int]], Any]) -> Any:
+        with open(path.with_suffix(".lock"), "a") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                claims = {k: v for k, v in json.loads(path.read_text()).items() if _alive(v)}
+            except (OSError, ValueError):
+                claims = {}
+            result = change(claims)
+            path.write_text(json.dumps(claims))
+            return result
+
+    def take(claims: dict[str, int]) -> list[int] | None:
+        free = [cpu for cpu in sorted(os.sched_getaffinity(0)) if str(cpu) not in claims]
+        if len(free) < count:
+            return None
+        claims.update({str(cpu): me for cpu in free[:count]})
+        return free[:count]
+
+    def give_back(claims: dict[str, int]) -> None:
+        for cpu in cpus or ():
+            claims.pop(str(cpu), None)
+
+    cpus = update(take)
+    try:
+        yield cpus
+    finally:
+        update(give_back)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def run_point(
+    argv: Sequence[str],
+    log_path: str,
+    stop_path: str,
+    deadline: float | None = None,
+    cpus: int | None = None,
+) -> tuple[int | None, float, int]:
+    """Runs one block's ``run.py`` command, its output appended to ``log_path``; returns
+    ``(exit status, wall seconds, signal or 0)``, the status None when it did not start (the
+    stop file was there, or the ``deadline``, a ``time.time()``, had passed).
+
+    It passes the run the hours left until ``deadline`` (``--max-hours``) and, every
+    ``POLL_S``, looks for the stop file that the sweep's SIGINT/SIGTERM handler writes (it
+    holds the signal number) and passes that signal on: the run saves its last season and
+    exits 128 + signal (``training/loop.py``); waiting for it instead of killing it is what
+    keeps the interrupted season's checkpoint. The signal is returned as well because a run
+    signalled in its last season finishes it and exits 0, and the sweep must still stop
+    there. With ``cpus``, the run and its env workers are pinned to that many claimed cores
+    (:func:`claimed_cpus`), which XLA's thread pool also sizes itself to. Module-level so that
+    Ray can ship it to a worker."""
     start = time.time()
-    received = [0]
-    with open(log_path, "a") as log:
-        child = subprocess.Popen(list(argv), stdout=log, stderr=subprocess.STDOUT)
-
-        def forward(signum: int, _frame: Any) -> None:
-            received[0] = signum
-            child.send_signal(signum)
-
-        # Handlers can only be set from the main thread (a Ray worker may run tasks elsewhere).
-        on_main = threading.current_thread() is threading.main_thread()
-        signals = (signal.SIGINT, signal.SIGTERM) if on_main else ()
-        previous = {sig: signal.signal(sig, forward) for sig in signals}
-        try:
-            code = child.wait()
-        finally:
-            for sig, handler in previous.items():
-                signal.signal(sig, handler)
-    return code, time.time() - start, received[0]
+    if Path(stop_path).exists() or (deadline is not None and deadline <= start):
+        return None, 0.0, 0
+    command = list(argv)
+    if deadline is not None:
+        command += ["--max-hours", f"{(deadline - start) / 3600.0:.6f}"]
+    with claimed_cpus(cpus) if cpus else contextlib.nullcontext() as pinned:
+        with open(log_path, "a") as log:
+            child = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
+            if pinned:  # before the run starts its threads and env workers, which inherit it
+                os.sched_setaffinity(child.pid, pinned)
+            received = 0
+            while (code := _wait(child)) is None:
+                if not received and Path(stop_path).exists():
+                    received = int(Path(stop_path).read_text() or signal.SIGTERM)
+                    child.send_signal(received)
+    return code, time.time() - start, received
 
 
-def run_local(todo: Todo, on_done: OnDone) -> None:
-    """Runs the points one after another; stops when ``on_done`` returns False."""
-    for point, argv, log in todo:
-        if not on_done(point.name, *run_point(argv, log)):
+def _wait(child: subprocess.Popen) -> int | None:
+    try:
+        return child.wait(timeout=POLL_S)
+    except subprocess.TimeoutExpired:
+        return None
+
+
+OnDone = Callable[[Task, int | None, float, int], bool]  # (task, code, wall, signal) -> go on?
+
+
+def run_local(tasks: list[Task], on_done: OnDone, stop: Path, deadline: float | None) -> None:
+    """Runs the blocks one after another; stops when ``on_done`` returns False."""
+    for task in tasks:
+        outcome = run_point(task.argv, str(task.log), str(stop), deadline)
+        if not on_done(task, *outcome):
             return
 
 
-def run_ray(todo: Todo, on_done: OnDone, address: str) -> None:
-    """Runs every point as a Ray task declaring :func:`cpus_needed` CPUs (capped at the
-    cluster's); ``address='local'`` starts a local Ray instance. The run directories must be on
-    a filesystem every node shares. An interrupted Ray sweep resumes each point from its last
-    checkpoint on the next invocation."""
+def run_ray(
+    tasks: list[Task], on_done: OnDone, stop: Path, deadline: float | None, address: str
+) -> None:
+    """Runs every block as a Ray task declaring :func:`cpus_needed` CPUs (capped at the
+    cluster's) and pinned to as many; ``address='local'`` starts a local Ray instance. The
+    run directories must be on a filesystem every node shares. After a stop request it waits
+    for the running blocks to save and exit; the queued ones return without starting."""
     import ray
 
     if address == "local":
         ray.init(num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False)
     else:
         ray.init(address=address, log_to_driver=False)
+    for sig in (signal.SIGINT, signal.SIGTERM):  # after ray.init, which sets its own
+        signal.signal(sig, request_stop(stop))
     try:
         cluster_cpus = int(ray.cluster_resources().get("CPU", 1))
         remote = ray.remote(run_point)
-        pending = {
-            remote.options(num_cpus=min(cpus_needed(p.config), cluster_cpus)).remote(argv, log): (
-                p.name
+        pending = {}
+        for task in tasks:
+            cpus = min(task.cpus, cluster_cpus)
+            ref = remote.options(num_cpus=cpus).remote(
+                task.argv, str(task.log), str(stop), deadline, cpus
             )
-            for p, argv, log in todo
-        }
-        while pending:
+            pending[ref] = task
+        while pending:  # every block ends by itself, at its end, the deadline or the stop file
             (done,), _ = ray.wait(list(pending), num_returns=1)
-            if not on_done(pending.pop(done), *ray.get(done)):
-                for ref in pending:
-                    ray.cancel(ref)
-                return
+            on_done(pending.pop(done), *ray.get(done))
     finally:
         ray.shutdown()
 
 
-def run_sweep(sweep: Sweep, directory: Path, ray_address: str | None = None) -> int:
-    """Runs the unfinished points of ``sweep`` under ``directory``; returns the exit status:
-    0 all finished, 1 some run failed (the others still ran), 128 + signal when a run was
-    interrupted (the sweep stops; a re-run resumes it)."""
-    directory.mkdir(parents=True, exist_ok=True)
-    book = SweepBook(directory, sweep)
-    todo = plan(sweep, directory, book)
-    outcome = {"failed": [], "interrupted": 0}
+def request_stop(stop: Path) -> Callable[[int, Any], None]:
+    """A SIGINT/SIGTERM handler that writes the signal number to the stop file."""
 
-    def on_done(name: str, code: int, wall: float, signum: int) -> bool:
-        status = "finished" if code == 0 else "interrupted" if code >= 128 else "failed"
-        book.record(name, status=status, exit_code=code, wall_s=round(wall, 1))
-        print(f"sweep {sweep.name}: {name} {status} (exit {code}) in {wall:.0f} s", flush=True)
+    def handler(signum: int, _frame: Any) -> None:
+        if not stop.exists():
+            stop.write_text(str(signum))
+
+    return handler
+
+
+def run_sweep(
+    sweep: Sweep,
+    directory: Path,
+    ray_address: str | None = None,
+    max_hours: float | None = None,
+    store: Path | None = None,
+) -> int:
+    """Runs the unfinished blocks of ``sweep`` (module docstring); returns the exit status:
+    0 all finished, 1 some run failed (the others still ran), 75 (EX_TEMPFAIL) the deadline
+    came first (a re-run continues), 128 + signal when SIGINT/SIGTERM stopped it."""
+    directory.mkdir(parents=True, exist_ok=True)
+    store = store or directory.parent / "store"
+    store.mkdir(parents=True, exist_ok=True)
+    stop = directory / STOP_FILENAME
+    stop.unlink(missing_ok=True)
+    book = SweepBook(directory / STATE_FILENAME, sweep.name)
+    tasks = plan(sweep, directory, store, book)
+    deadline = None if max_hours is None else time.time() + 3600.0 * max_hours
+    outcome = {"failed": [], "stopped": 0}
+
+    def on_done(task: Task, code: int | None, wall: float, signum: int) -> bool:
+        if code is None:  # never started: stopped or out of time before its turn
+            outcome["stopped"] = outcome["stopped"] or _stop_code(stop)
+            return False
+        status = ("finished" if code == 0 else "out of time" if code == EX_TEMPFAIL
+                  else "interrupted" if code >= 128 else "failed")  # fmt: skip
+        book.record(task.name, status=status)
+        book.attempt(task.name, started=_iso(time.time() - wall), exit_code=code,
+                     wall_s=round(wall, 1))  # fmt: skip
+        print(f"sweep {sweep.name}: {task.name} {status} (exit {code}) in {wall:.0f} s",
+              flush=True)  # fmt: skip
         if status == "failed":
-            outcome["failed"].append(name)
-        if status == "interrupted" or signum:
-            outcome["interrupted"] = code if status == "interrupted" else 128 + signum
+            outcome["failed"].append(task.name)
+            return True
+        if status in ("interrupted", "out of time") or signum:
+            outcome["stopped"] = outcome["stopped"] or (128 + signum if signum else code)
             return False
         return True
 
-    if ray_address is None:
-        run_local(todo, on_done)
-    else:
-        run_ray(todo, on_done, ray_address)
-    if outcome["interrupted"]:
-        return outcome["interrupted"]
+    handlers = {
+        sig: signal.signal(sig, request_stop(stop)) for sig in (signal.SIGINT, signal.SIGTERM)
+    }
+    try:
+        if ray_address is None:
+            run_local(tasks, on_done, stop, deadline)
+        else:
+            run_ray(tasks, on_done, stop, deadline, ray_address)
+    finally:
+        for sig, previous in handlers.items():
+            signal.signal(sig, previous)
+    if outcome["stopped"]:
+        return outcome["stopped"]
     return 1 if outcome["failed"] else 0
+
+
+def _stop_code(stop: Path) -> int:
+    """128 + the signal in the stop file, or EX_TEMPFAIL when there is none (the deadline)."""
+    try:
+        return 128 + int(stop.read_text())
+    except (OSError, ValueError):
+        return EX_TEMPFAIL
+
+
+def _iso(seconds: float) -> str:
+    return datetime.datetime.fromtimestamp(seconds, datetime.UTC).isoformat(timespec="seconds")

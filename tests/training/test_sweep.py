@@ -10,6 +10,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -17,11 +18,16 @@ import pytest
 import yaml
 
 import jaxvis.training.sweep as sweep_module
+from jaxvis.checkpoint import MANIFEST
+from jaxvis.training.config import read_config, write_config
 from jaxvis.training.sweep import (
+    CLAIMS_FILENAME,
+    SweepBook,
+    block_status,
     expand,
     load_sweep,
-    point_status,
-    run_argv,
+    plan,
+    run_point,
 )
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -126,31 +132,112 @@ def test_overrides_and_set_mappings_merge():
     assert point.name == "algo-ppo_agent.gae_lambda-0.5"
 
 
-def test_run_argv_builds_new_runs_and_resumes(tmp_path):
-    data = {"base": {"env": "reach", "lstm": True, "stack": 3}, "points": [{"algo": "ppo"}]}
+def test_plan_writes_the_config_and_resumes_every_block_in_the_store(tmp_path):
+    data = {"base": {"env": "reach", "lstm": True, "stack": 3, "seeds": 3, "seed_block": 2}}
+    data["points"] = [{"algo": "ppo", "name": "p"}]
     data["base"]["set"] = {"agent.network.conv_filters": [4, 4, 4]}
-    (point,) = expand(data, "x").points
-    argv = run_argv(point, tmp_path / "run", "pending")
-    assert argv[:3] == [sys.executable, "-m", "jaxvis.training.run"]
-    assert "--lstm" in argv and argv[argv.index("--stack") + 1] == "3"
-    assert argv[argv.index("--set") + 1] == "agent.network.conv_filters=[4, 4, 4]"
-    assert argv[-2:] == ["--out", str(tmp_path / "run")]
-    # The point's envs per seed, not run.py's auto count (points may share the machine).
-    assert argv[argv.index("--envs-per-seed") + 1] == "1"
-    resume = run_argv(point, tmp_path / "run", "started")
-    assert resume[3:] == ["--resume", str(tmp_path / "run"), "--seasons", "35"]
+    sweep = expand(data, "x")
+    book = SweepBook(tmp_path / "out" / "sweep.json", "x")
+    (tmp_path / "out").mkdir()
+    tasks = plan(sweep, tmp_path / "out", tmp_path / "store", book)
+    assert [t.name for t in tasks] == ["p/seeds-0-1", "p/seeds-2-2"]
+    method = (tmp_path / "out" / "p").resolve()
+    assert method.parent == (tmp_path / "store").resolve()
+    first = read_config(tasks[0].run_dir)  # the config the sweep built, written as it is
+    assert (first.seed, first.seeds, first.agent.network.frame_stack) == (0, 2, 3)
+    assert first.agent.network.conv_filters == (4, 4, 4) and first.agent.network.use_lstm
+    assert (read_config(tasks[1].run_dir).seed, read_config(tasks[1].run_dir).seeds) == (2, 1)
+    assert tasks[0].argv[:3] == (sys.executable, "-m", "jaxvis.training.run")
+    assert tasks[0].argv[3:] == ("--resume", str(tasks[0].run_dir), "--seasons", "35")
+    assert tasks[0].cpus == 3  # 2 seeds x 1 env, plus the learner
 
 
 def test_a_directory_of_another_config_is_refused(tmp_path):
-    from jaxvis.training.config import write_config
-
     (ppo,) = expand({"base": {"env": "reach", "algo": "ppo"}}, "x").points
     (ipg,) = expand({"base": {"env": "reach", "algo": "ipg"}}, "x").points
-    assert point_status(ppo, tmp_path / "run") == "pending"
+    assert block_status(ppo.config, tmp_path / "run") == "pending"
     write_config(ppo.config, tmp_path / "run")
-    assert point_status(ppo, tmp_path / "run") == "started"
+    assert block_status(ppo.config, tmp_path / "run") == "started"
     with pytest.raises(ValueError, match="another config"):
-        point_status(ipg, tmp_path / "run")
+        block_status(ipg.config, tmp_path / "run")
+    (tmp_path / "out" / "p").mkdir(parents=True)  # a plain directory where the link goes
+    with pytest.raises(ValueError, match="not a link into the point store"):
+        plan(expand({"points": [{"name": "p", "env": "reach"}]}, "x"), tmp_path / "out",
+             tmp_path / "store", SweepBook(tmp_path / "out" / "sweep.json", "x"))  # fmt: skip
+
+
+class FakeRuns:
+    """run_point stand-in: records each started block and seals its last checkpoint."""
+
+    def __init__(self, code: int = 0, signum: int = 0):
+        self.started, self.calls, self.code, self.signum = [], [], code, signum
+
+    def __call__(self, argv, log_path, stop_path, deadline=None, cpus=None):
+        self.calls.append({"argv": argv, "deadline": deadline, "stop": stop_path})
+        if deadline is not None and deadline <= time.time():
+            return None, 0.0, 0
+        run_dir = Path(argv[argv.index("--resume") + 1])
+        self.started.append(f"{run_dir.parent.name.rsplit('-', 1)[0]}/{run_dir.name}")
+        if self.code == 0:
+            sealed = run_dir / "checkpoints" / argv[argv.index("--seasons") + 1] / MANIFEST
+            sealed.parent.mkdir(parents=True)
+            sealed.write_text("{}")
+        return self.code, 1.0, self.signum
+
+
+def test_identical_points_across_sweep_files_run_once_and_history_grows(tmp_path, monkeypatch):
+    fake = FakeRuns()
+    monkeypatch.setattr(sweep_module, "run_point", fake)
+    first = expand({**TINY, "name": "a"}, "a.yaml")
+    # Another file: the same PPO config under another name (and other workers, which do
+    # not make another method), plus a duplicate of it inside the file.
+    other = {"name": "b", "base": {**TINY["base"], "workers": 2}, "points": [
+        {"name": "ppo-again", "algo": "ppo"}, {"name": "ppo-twice", "algo": "ppo"}]}  # fmt: skip
+    second = expand(other, "b.yaml")
+    assert sweep_module.run_sweep(first, tmp_path / "a") == 0
+    assert fake.started == ["ppo/seeds-0-0", "ipg/seeds-0-0"]
+    assert sweep_module.run_sweep(second, tmp_path / "b") == 0
+    assert len(fake.started) == 2  # both of b's points were a's ppo, finished
+    assert (tmp_path / "b" / "ppo-again").resolve() == (tmp_path / "a" / "ppo").resolve()
+    assert (tmp_path / "b" / "ppo-twice").resolve() == (tmp_path / "a" / "ppo").resolve()
+    assert statuses(tmp_path / "b") == {"ppo-again": "finished", "ppo-twice": "finished"}
+    # A longer protocol extends the finished blocks; sweep.json keeps both attempts.
+    longer = expand({**TINY, "name": "a"}, "a.yaml", {"seasons": 3})
+    assert sweep_module.run_sweep(longer, tmp_path / "a") == 0
+    attempts = json.loads((tmp_path / "a" / "sweep.json").read_text())["blocks"]
+    assert [a["exit_code"] for a in attempts["ppo/seeds-0-0"]["attempts"]] == [0, 0]
+    assert fake.calls[-1]["argv"][-2:] == ("--seasons", "3")
+
+
+def test_the_deadline_stops_the_sweep_with_exit_75_before_the_next_block(tmp_path, monkeypatch):
+    fake = FakeRuns(code=75)  # the first block stops at its deadline
+    monkeypatch.setattr(sweep_module, "run_point", fake)
+    assert sweep_module.run_sweep(expand(TINY, "t.yaml"), tmp_path, max_hours=0.5) == 75
+    assert fake.started == ["ppo/seeds-0-0"]
+    assert 0 < fake.calls[0]["deadline"] - time.time() <= 1800
+    assert statuses(tmp_path) == {"ppo": "out of time", "ipg": "pending"}
+    fake.code = 0
+    assert sweep_module.run_sweep(expand(TINY, "t.yaml"), tmp_path, max_hours=1e-9) == 75
+    assert len(fake.started) == 1  # the deadline had passed: nothing started
+
+
+def test_run_point_passes_the_deadline_pins_cpus_and_forwards_the_stop_file(tmp_path):
+    log, stop = tmp_path / "log", tmp_path / ".stop"
+    show = "import os, sys; print(sys.argv[1:], sorted(os.sched_getaffinity(0)))"
+    code, _, signum = run_point([sys.executable, "-c", show], str(log), str(stop),
+                                time.time() + 360.0, cpus=1)  # fmt: skip
+    arguments, cpus = log.read_text().rsplit("]", 2)[:2]
+    assert (code, signum) == (0, 0) and "'--max-hours', '0.1" in arguments
+    assert len(cpus.strip(" [").split(",")) == 1  # one core claimed, and given back:
+    assert json.loads((Path(os.environ.get("TMPDIR", "/tmp")) / CLAIMS_FILENAME).read_text()) == {}
+    wait = "import signal, sys, time; signal.signal(15, lambda *a: sys.exit(7)); time.sleep(60)"
+    stop.write_text("15")
+    assert run_point([sys.executable, "-c", wait], str(log), str(stop)) == (None, 0.0, 0)
+    stop.unlink()
+    writer = threading.Timer(1.0, stop.write_text, ("15",))
+    writer.start()
+    code, wall, signum = run_point([sys.executable, "-c", wait], str(log), str(stop))
+    assert (code, signum) == (7, 15) and wall < 30
 
 
 def sweep(config: Path, out: Path, *extra: str, timeout: float = 600):
@@ -168,79 +255,83 @@ def seasons_per_seed(run_dir: Path) -> list[tuple[int, int]]:
 
 
 def statuses(out: Path) -> dict[str, str]:
-    points = json.loads((out / "sweep.json").read_text())["points"]
-    return {name: entry["status"] for name, entry in points.items()}
+    """``{point: status}`` of a sweep whose points are one block each."""
+    blocks = json.loads((out / "sweep.json").read_text())["blocks"]
+    return {name.split("/")[0]: entry["status"] for name, entry in blocks.items()}
 
 
 @pytest.mark.slow
-def test_tiny_sweep_runs_locally_resumes_on_ray_and_skips_finished_points(tmp_path):
+def test_tiny_sweep_runs_seed_blocks_and_skips_finished_ones(tmp_path):
     config = tmp_path / "tiny.yaml"
-    config.write_text(yaml.safe_dump(TINY))
+    config.write_text(yaml.safe_dump({**TINY, "points": TINY["points"][:1]}))
     out = tmp_path / "sweep"
-    first = sweep(config, out)
+    first = sweep(config, out, "--seeds", "2", "--seed-block", "1")
     assert first.returncode == 0, first.stdout + first.stderr
-    names = ["ppo", "ipg"]
-    assert statuses(out) == dict.fromkeys(names, "finished")
-    for name in names:
-        assert seasons_per_seed(out / name) == [(0, 0)]
+    blocks = ["seeds-0-0", "seeds-1-1"]
+    assert sorted(p.name for p in (out / "ppo").iterdir() if p.is_dir()) == blocks
+    for seed, block in enumerate(blocks):  # each block one seed, its own global seed
+        assert seasons_per_seed(out / "ppo" / block) == [(0, 0)]
+        assert read_config(out / "ppo" / block).seed == seed
+    rows = [(out / "ppo" / b / "metrics.csv").read_text().splitlines()[1] for b in blocks]
+    assert rows[0] != rows[1]
 
-    if importlib.util.find_spec("ray") is None:
-        pytest.skip("ray is not installed (pip install -e '.[ray]')")
-    extended = sweep(config, out, "--seasons", "2", "--ray", "local")
-    assert extended.returncode == 0, extended.stdout + extended.stderr
-    for name in names:  # resumed from season 1, not restarted: one row per seed per season
-        assert seasons_per_seed(out / name) == [(0, 0), (0, 1)]
-        assert (out / name / "checkpoints" / "2").is_dir()
-
-    logs = {name: (out / f"{name}.log").stat().st_mtime for name in names}
-    again = sweep(config, out, "--seasons", "2")
+    logs = {b: (out / "ppo" / f"{b}.log").stat().st_mtime for b in blocks}
+    again = sweep(config, out, "--seeds", "2", "--seed-block", "1")
     assert again.returncode == 0, again.stdout + again.stderr
     assert "finished (exit" not in again.stdout  # nothing ran
-    assert {name: (out / f"{name}.log").stat().st_mtime for name in names} == logs
-    assert statuses(out) == dict.fromkeys(names, "finished")
+    assert {b: (out / "ppo" / f"{b}.log").stat().st_mtime for b in blocks} == logs
 
 
-@pytest.mark.slow
-def test_sigterm_stops_the_sweep_after_the_run_saves_and_a_rerun_finishes_it(tmp_path):
-    config = tmp_path / "tiny.yaml"
-    tiny = {**TINY, "base": {**TINY["base"], "seasons": 8}, "points": TINY["points"][:1]}
-    config.write_text(yaml.safe_dump(tiny))
-    out = tmp_path / "sweep"
-    command = [sys.executable, str(SWEEP_SCRIPT), str(config), "--out", str(out)]
+def interrupt_after_first_season(command: list[str], run_dir: Path, signum: int):
+    """Starts ``command``, sends it ``signum`` once ``run_dir`` saved season 1, and returns
+    the finished process and its output."""
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    first_season = out / "ppo" / "checkpoints" / "1"
+    first_season = run_dir / "checkpoints" / "1"
     deadline = time.time() + 300
     while not first_season.is_dir() and time.time() < deadline and process.poll() is None:
         time.sleep(0.1)
     assert first_season.is_dir(), process.communicate()[0]
-    os.kill(process.pid, signal.SIGTERM)
+    os.kill(process.pid, signum)
     output, _ = process.communicate(timeout=300)
-    assert process.returncode == 128 + signal.SIGTERM, output
-    done = len(seasons_per_seed(out / "ppo"))
-    assert seasons_per_seed(out / "ppo") == [(0, s) for s in range(done)]
-    assert (out / "ppo" / "checkpoints" / str(done)).is_dir()  # the season it stopped in saved
+    return process, output
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("ray", [False, True], ids=["local", "ray"])
+def test_a_signal_stops_the_sweep_after_the_run_saves_and_a_rerun_finishes_it(tmp_path, ray):
+    if ray and importlib.util.find_spec("ray") is None:
+        pytest.skip("ray is not installed (pip install -e '.[ray]')")
+    config = tmp_path / "tiny.yaml"
+    tiny = {**TINY, "base": {**TINY["base"], "seasons": 8}, "points": TINY["points"][:1]}
+    config.write_text(yaml.safe_dump(tiny))
+    out = tmp_path / "sweep"
+    run_dir = out / "ppo" / "seeds-0-0"
+    command = [sys.executable, str(SWEEP_SCRIPT), str(config), "--out", str(out)]
+    signum = signal.SIGINT if ray else signal.SIGTERM
+    process, output = interrupt_after_first_season(
+        command + (["--ray", "local"] if ray else []), run_dir, signum
+    )
+    assert process.returncode == 128 + signum, output
+    done = len(seasons_per_seed(run_dir))
+    assert seasons_per_seed(run_dir) == [(0, s) for s in range(done)]
+    assert (run_dir / "checkpoints" / str(done)).is_dir()  # the season it stopped in saved
     # Normally the signal lands seasons before the end; a run signalled in its last season
-    # finishes it (the sweep still exits 143, as test_a_signal_in_a_runs_last_season...).
+    # finishes it (the sweep still exits 128 + signal, as test_a_signal_in_a_runs_last_season...).
     assert statuses(out) == {"ppo": "interrupted" if done < 8 else "finished"}
     rerun = sweep(config, out)
     assert rerun.returncode == 0, rerun.stdout + rerun.stderr
     # Resumed after the saved season: nothing lost, nothing run twice.
-    assert seasons_per_seed(out / "ppo") == [(0, s) for s in range(8)]
+    assert seasons_per_seed(run_dir) == [(0, s) for s in range(8)]
 
 
 def test_a_signal_in_a_runs_last_season_still_stops_the_sweep(tmp_path, monkeypatch):
     """The run finishes its last season and exits 0; the sweep must not start the next point."""
-    started = []
-
-    def fake_run_point(argv, log_path):
-        started.append(Path(log_path).stem)
-        return 0, 1.0, signal.SIGTERM
-
-    monkeypatch.setattr(sweep_module, "run_point", fake_run_point)
-    code = sweep_module.run_sweep(expand(TINY, "tiny.yaml"), tmp_path)
+    fake = FakeRuns(signum=signal.SIGTERM)
+    monkeypatch.setattr(sweep_module, "run_point", fake)
+    code = sweep_module.run_sweep(expand(TINY, "tiny.yaml"), tmp_path / "out")
     assert code == 128 + signal.SIGTERM
-    assert started == ["ppo"]
-    assert statuses(tmp_path) == {"ppo": "finished", "ipg": "pending"}
+    assert fake.started == ["ppo/seeds-0-0"]
+    assert statuses(tmp_path / "out") == {"ppo": "finished", "ipg": "pending"}
 
 
 def test_cli_errors_give_exit_2(tmp_path):
@@ -255,3 +346,7 @@ def test_cli_errors_give_exit_2(tmp_path):
     assert result.returncode == 2 and "no such points" in result.stderr
     result = sweep(good, tmp_path / "out", "--seeds", "0", timeout=120)
     assert result.returncode == 2 and "seeds=0" in result.stderr
+    result = sweep(good, tmp_path / "out", "--seed-block", "0", timeout=120)
+    assert result.returncode == 2 and "seed_block=0" in result.stderr
+    result = sweep(good, tmp_path / "out", "--max-hours", "-1", timeout=120)
+    assert result.returncode == 2 and "--max-hours -1.0" in result.stderr
