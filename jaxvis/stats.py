@@ -20,17 +20,71 @@ Agarwal et al. 2021, "Deep Reinforcement Learning at the Edge of the Statistical
   ``U / (N M)`` of each task, averaged over the ``K`` tasks (rliable
   ``probability_of_improvement``). Its interval resamples ``X`` and ``Y`` stratified.
 
+Few seeds (3-10) need more care than a percentile bootstrap gives them. Its interval of a mean
+is in effect ``mean +- z s sqrt((n-1)/n) / sqrt(n)``, too narrow twice over (a normal quantile
+for a t one, the plug-in SD). Simulated on 4000 normal samples per ``n``, a nominal 95 %
+percentile interval covered the true mean only 74 / 84 / 90 % of the time at 3 / 5 / 10 seeds
+(92 % at 20, 93.5 % at 50); BCa corrects bias and skew, not width, and measured the same
+(70 / 84 / 90 %). So :func:`mean_interval` switches on ``n`` (``T_BELOW_SEEDS = 10``):
+
+- **Student-t interval** (Student 1908), ``n < T_BELOW_SEEDS``:
+  ``mean +- t_{n-1,(1+c)/2} s / sqrt(n)`` with the sample SD ``s`` (``ddof=1``); exact for
+  normal scores (measured 94-95.5 % at 3, 5 and 10 seeds), and the t test on seeds of Colas et
+  al. 2018, "How Many Random Seeds? Statistical Power Analysis in Deep Reinforcement Learning
+  Experiments" (arXiv:1806.08295). Below 10 seeds a resample has too few distinct values for
+  any bootstrap to estimate a tail.
+- **Bootstrap-t** (studentized bootstrap; Efron & Tibshirani 1993, ch. 12.5; Hall 1988), from
+  ``T_BELOW_SEEDS`` seeds on: resample the seeds (the stratified bootstrap's draws, one task:
+  stratified == plain), studentize each replicate, ``t*_b = (mean*_b - mean) / (s*_b /
+  sqrt(n))``, and invert the pivot's quantiles, ``[mean - t*_{(1+c)/2} s / sqrt(n), mean -
+  t*_{(1-c)/2} s / sqrt(n)]``. Unlike the percentile bootstrap it carries the t interval's
+  width (measured 94.5-95 % on normal scores at 10 seeds, 94.5 % at 20), and unlike the t
+  interval it follows skew: on exponential scores it covered 94.5-95.5 % at 10-50 seeds where
+  the t interval covered 91-93 % (on beta(8, 1), scores piled up below a cap, 95 % against
+  92 %). It is weaker on heavy symmetric tails (92.5 % against the t interval's 96 % on t_3
+  scores). Scores so tied that many resamples are constant (``s*_b = 0``) fall back to the t
+  interval.
+- **Welch's t** (Welch 1947; Satterthwaite 1946): the interval and two-sided test of
+  ``mean(x) - mean(y)`` with ``se^2 = s_x^2/n_x + s_y^2/n_y`` and
+  ``df = se^4 / ((s_x^2/n_x)^2/(n_x-1) + (s_y^2/n_y)^2/(n_y-1))``; no equal-variance
+  assumption, which two algorithms' seeds rarely meet (Colas et al. 2018).
+- **Minimum detectable difference** (MDD): the true difference that a two-sided test at level
+  ``1 - c`` detects with probability ``power``, ``(t_{df,(1+c)/2} + t_{df,power}) sd
+  sqrt(1/n_x + 1/n_y)`` with ``df = n_x + n_y - 2`` (the standard two-sample approximation),
+  so a non-significant result reads "no difference larger than the MDD", not "no difference"
+  (Colas et al. 2018). 5 vs 5 seeds of SD 0.04 give an MDD of 0.081.
+- **Holm-Bonferroni** (Holm 1979, "A simple sequentially rejective multiple test procedure"):
+  adjusted p-values ``max_{j<=i} min(1, (m - j + 1) p_(j))`` over the sorted ``p_(j)``; they
+  control the family-wise error of ``m`` comparisons (several envs or baselines) at any
+  dependence, and reject at least what Bonferroni rejects.
+
 Every function validates its inputs and raises a ``ValueError`` naming the bad value.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
+import scipy.stats
 
 # A statistic maps a resampled array (same shape as the input) to a scalar.
 Statistic = Callable[[np.ndarray], float]
+
+# Below this many seeds intervals of a mean are Student-t; from it on, the bootstrap(-t).
+T_BELOW_SEEDS = 10
+
+
+class Interval(NamedTuple):
+    """A confidence interval and how it was computed."""
+
+    low: float
+    high: float
+    method: str  # 't' or 'bootstrap' (or 'none' when n < 2: low = high = nan)
+
+
+_NO_INTERVAL = Interval(float("nan"), float("nan"), "none")
 
 
 def _nonempty(name: str, values: np.ndarray | list | float, ndim: int | None = None) -> np.ndarray:
@@ -43,11 +97,37 @@ def _nonempty(name: str, values: np.ndarray | list | float, ndim: int | None = N
     return array
 
 
+def _check_probability(name: str, value: float) -> None:
+    if isinstance(value, bool) or not isinstance(value, float | int | np.number):
+        raise ValueError(f"{name}={value!r} is not allowed; allowed: a float in (0, 1)")
+    if not 0.0 < value < 1.0:  # also False for NaN
+        raise ValueError(f"{name}={value!r} is not allowed; allowed: a float in (0, 1)")
+
+
 def _check_bootstrap(reps: int, confidence: float) -> None:
     if isinstance(reps, bool) or not isinstance(reps, int | np.integer) or reps < 1:
         raise ValueError(f"reps={reps!r} is not allowed; allowed: int >= 1")
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence={confidence!r} is not allowed; allowed: a float in (0, 1)")
+    _check_probability("confidence", confidence)
+
+
+def _seed_scores(name: str, scores: np.ndarray | list) -> np.ndarray:
+    """Per-seed ``scores`` ``[n]`` as floats with the NaNs dropped; ValueError on inf."""
+    array = _nonempty(name, scores, ndim=1)
+    if np.isinf(array).any():
+        raise ValueError(
+            f"{name} contains {array[np.isinf(array)][0]}; allowed: finite scores, NaN (dropped)"
+        )
+    return array[~np.isnan(array)]
+
+
+def _student_t_interval(
+    mean: float, standard_error: float, df: float, confidence: float
+) -> Interval:
+    """``mean +- t_{df,(1+c)/2} standard_error``."""
+    if standard_error == 0.0:  # no spread: the t quantile is moot (and df may be 0/0)
+        return Interval(mean, mean, "t")
+    half = float(scipy.stats.t.ppf((1.0 + confidence) / 2.0, df)) * standard_error
+    return Interval(float(mean - half), float(mean + half), "t")
 
 
 def _percentile_interval(replicates: np.ndarray, confidence: float) -> tuple[float, float]:
@@ -247,3 +327,215 @@ def season_band(
             band[0, season] = finite.mean()
             band[1:, season] = bootstrap_ci(finite, np.mean, reps, confidence, seed)
     return band[0], band[1], band[2]
+
+
+def _bootstrap_t_interval(
+    values: np.ndarray, confidence: float, reps: int, rng: np.random.Generator
+) -> Interval:
+    """Bootstrap-t interval of the mean of the finite, non-constant ``values`` ``[n]``.
+
+    ``t*_b = (mean*_b - mean) / (s*_b / sqrt(n))`` over ``reps`` resamples drawn as
+    :func:`stratified_bootstrap_ci` draws one task's (``rng.integers(0, n, (reps, n))``); the
+    interval is ``[mean - t*_{(1+c)/2} se, mean - t*_{(1-c)/2} se]`` with ``se = s / sqrt(n)``.
+    A constant resample (``s*_b = 0``) has ``t*_b = +-inf`` (0 at the mean); when so many are
+    constant that an endpoint is not finite (scores mostly tied), the Student-t interval is
+    returned instead, with method ``'t'``.
+    """
+    n = values.size
+    mean = float(values.mean())
+    standard_error = float(values.std(ddof=1)) / np.sqrt(n)
+    resamples = values[rng.integers(0, n, size=(reps, n))]  # [reps, n]
+    deviation = resamples.mean(axis=1) - mean
+    constant = resamples.min(axis=1) == resamples.max(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pivots = deviation / (resamples.std(axis=1, ddof=1) / np.sqrt(n))
+        pivots[constant] = np.sign(resamples[constant, 0] - mean) * np.inf
+        pivots[constant & (resamples[:, 0] == mean)] = 0.0
+        low_pivot, high_pivot = _percentile_interval(pivots, confidence)
+    if not (np.isfinite(low_pivot) and np.isfinite(high_pivot)):
+        return _student_t_interval(mean, standard_error, n - 1, confidence)
+    low, high = mean - high_pivot * standard_error, mean - low_pivot * standard_error
+    return Interval(float(low), float(high), "bootstrap")
+
+
+def mean_interval(
+    scores: np.ndarray | list, confidence: float = 0.95, reps: int = 2000, seed: int = 0
+) -> Interval:
+    """Confidence interval of the mean of per-seed scores: Student-t, or bootstrap-t.
+
+    With ``n`` finite scores (NaNs dropped), mean ``m`` and sample SD ``s`` (``ddof=1``):
+
+    - ``2 <= n < T_BELOW_SEEDS``: Student-t, ``m +- t_{n-1,(1+c)/2} s / sqrt(n)``.
+    - ``n >= T_BELOW_SEEDS``: the bootstrap-t over the stratified bootstrap's resamples (one
+      task: stratified == plain), ``[m - t*_{(1+c)/2} s/sqrt(n), m - t*_{(1-c)/2} s/sqrt(n)]``
+      with ``t*`` the quantiles of ``(m*_b - m) / (s*_b / sqrt(n))``. The percentile bootstrap
+      is not used: it covers about 90 % for a nominal 95 % at 10 seeds (module docstring).
+      Scores so tied that the pivot's quantiles are infinite get the Student-t interval.
+    - ``n < 2``: ``Interval(nan, nan, 'none')``.
+    - All scores equal: ``Interval(m, m, method)``.
+
+    Args:
+        scores: ``[n]`` one score per seed; NaN marks a missing seed.
+        confidence: interval coverage in (0, 1).
+        reps: bootstrap replicates (used from ``T_BELOW_SEEDS`` seeds on).
+        seed: seeds ``np.random.default_rng`` for the bootstrap.
+
+    Returns:
+        ``Interval(low, high, method)`` with method ``'t'``, ``'bootstrap'`` or ``'none'``.
+
+    Raises:
+        ValueError: ``scores`` empty, not 1-D or with an inf, ``reps < 1`` or ``confidence``
+            outside (0, 1).
+    """
+    values = _seed_scores("scores", scores)
+    _check_bootstrap(reps, confidence)
+    n = values.size
+    if n < 2:
+        return _NO_INTERVAL
+    if n < T_BELOW_SEEDS:
+        standard_error = float(values.std(ddof=1)) / np.sqrt(n)
+        return _student_t_interval(float(values.mean()), standard_error, n - 1, confidence)
+    if values.min() == values.max():
+        return Interval(float(values[0]), float(values[0]), "bootstrap")
+    return _bootstrap_t_interval(values, confidence, reps, np.random.default_rng(seed))
+
+
+def _welch(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
+    """``(mean(x) - mean(y), se, df)`` of Welch's t for ``>= 2`` values in each."""
+    var_x, var_y = x.var(ddof=1) / x.size, y.var(ddof=1) / y.size
+    standard_error = float(np.sqrt(var_x + var_y))
+    with np.errstate(invalid="ignore"):  # both variances 0: df = 0/0, unused
+        df = float((var_x + var_y) ** 2 / (var_x**2 / (x.size - 1) + var_y**2 / (y.size - 1)))
+    return float(x.mean() - y.mean()), standard_error, df
+
+
+def difference_interval(
+    x: np.ndarray | list, y: np.ndarray | list, confidence: float = 0.95
+) -> tuple[float, Interval]:
+    """``mean(x) - mean(y)`` with its Welch (unequal variance) t interval.
+
+    ``d +- t_{df,(1+c)/2} se`` with ``se = sqrt(s_x^2/n_x + s_y^2/n_y)`` and the
+    Welch-Satterthwaite ``df = se^4 / ((s_x^2/n_x)^2/(n_x-1) + (s_y^2/n_y)^2/(n_y-1))``.
+
+    Args:
+        x: ``[n_x]`` per-seed scores of algorithm X; NaNs are dropped.
+        y: ``[n_y]`` per-seed scores of algorithm Y; NaNs are dropped.
+        confidence: interval coverage in (0, 1).
+
+    Returns:
+        ``(d, Interval(low, high, 't'))``; ``(d, Interval(nan, nan, 'none'))`` when either has
+        fewer than 2 finite scores (``d`` is nan when either has none). Both SDs 0:
+        ``Interval(d, d, 't')``.
+
+    Raises:
+        ValueError: ``x`` or ``y`` empty, not 1-D or with an inf, or ``confidence`` outside
+            (0, 1).
+    """
+    x_values, y_values = _seed_scores("x", x), _seed_scores("y", y)
+    _check_probability("confidence", confidence)
+    if x_values.size == 0 or y_values.size == 0:
+        return float("nan"), _NO_INTERVAL
+    if x_values.size < 2 or y_values.size < 2:
+        return float(x_values.mean() - y_values.mean()), _NO_INTERVAL
+    difference, standard_error, df = _welch(x_values, y_values)
+    return difference, _student_t_interval(difference, standard_error, df, confidence)
+
+
+def welch_p_value(x: np.ndarray | list, y: np.ndarray | list) -> float:
+    """Two-sided p-value of Welch's t test of ``mean(x) == mean(y)``.
+
+    ``p = 2 P(T_df > |d| / se)`` with ``d``, ``se`` and ``df`` as in
+    :func:`difference_interval` (``scipy.stats.ttest_ind(x, y, equal_var=False).pvalue``).
+
+    Args:
+        x: ``[n_x]`` per-seed scores; NaNs are dropped.
+        y: ``[n_y]`` per-seed scores; NaNs are dropped.
+
+    Returns:
+        ``p`` in [0, 1]; nan when either has fewer than 2 finite scores. Both SDs 0: 1.0 when
+        the means are equal, else 0.0.
+
+    Raises:
+        ValueError: ``x`` or ``y`` empty, not 1-D or with an inf.
+    """
+    x_values, y_values = _seed_scores("x", x), _seed_scores("y", y)
+    if x_values.size < 2 or y_values.size < 2:
+        return float("nan")
+    difference, standard_error, df = _welch(x_values, y_values)
+    if standard_error == 0.0:
+        return 1.0 if difference == 0.0 else 0.0
+    return float(2.0 * scipy.stats.t.sf(abs(difference) / standard_error, df))
+
+
+def _check_seed_count(name: str, count: int) -> None:
+    if isinstance(count, bool) or not isinstance(count, int | np.integer) or count < 2:
+        raise ValueError(f"{name}={count!r} is not allowed; allowed: int >= 2")
+
+
+def minimum_detectable_difference(
+    sd: float, n_x: int, n_y: int, confidence: float = 0.95, power: float = 0.8
+) -> float:
+    """The smallest true difference of means a two-sided t test detects with ``power``.
+
+    ``MDD = (t_{df,(1+c)/2} + t_{df,power}) sd sqrt(1/n_x + 1/n_y)``, ``df = n_x + n_y - 2``,
+    for a test at level ``1 - c`` and a common seed SD ``sd``. This is the standard two-sample
+    approximation (Colas et al. 2018): it uses the pooled test's df and leaves out the far
+    rejection tail and the noncentral t. At that difference the pooled t test has about the
+    asked power; Welch's test, whose df is at most ``n_x + n_y - 2``, a little less (about
+    0.78 for 0.8 at 5 vs 5 seeds).
+
+    Args:
+        sd: the per-seed standard deviation of each algorithm's score, ``>= 0``.
+        n_x: seeds of algorithm X, ``>= 2``.
+        n_y: seeds of algorithm Y, ``>= 2``.
+        confidence: ``1 -`` the test's level, in (0, 1).
+        power: the chance to detect the difference, in (0, 1).
+
+    Returns:
+        The MDD, in the units of ``sd``.
+
+    Raises:
+        ValueError: ``sd`` negative or not finite, a seed count below 2, or ``confidence`` or
+            ``power`` outside (0, 1).
+    """
+    if isinstance(sd, bool) or not isinstance(sd, float | int | np.number) or not 0 <= sd < np.inf:
+        raise ValueError(f"sd={sd!r} is not allowed; allowed: a finite float >= 0")
+    _check_seed_count("n_x", n_x)
+    _check_seed_count("n_y", n_y)
+    _check_probability("confidence", confidence)
+    _check_probability("power", power)
+    df = n_x + n_y - 2
+    quantiles = scipy.stats.t.ppf((1.0 + confidence) / 2.0, df) + scipy.stats.t.ppf(power, df)
+    return float(quantiles * sd * np.sqrt(1.0 / n_x + 1.0 / n_y))
+
+
+def holm(p_values: np.ndarray | list) -> np.ndarray:
+    """Holm-Bonferroni step-down adjusted p-values, in the input order.
+
+    Over the ``m`` non-NaN p-values sorted ascending, ``p~_(i) = max_{j<=i} min(1, (m - j + 1)
+    p_(j))`` (``i, j = 1..m``): monotone in the sorted order and capped at 1. Rejecting where
+    ``p~ <= alpha`` controls the family-wise error rate at ``alpha``. A NaN (a comparison that
+    could not be made) stays NaN and does not count in ``m``.
+
+    Args:
+        p_values: ``[k]`` p-values in [0, 1] or NaN; ``k = 0`` gives an empty array.
+
+    Returns:
+        ``[k]`` adjusted p-values.
+
+    Raises:
+        ValueError: ``p_values`` not 1-D, or a value outside [0, 1].
+    """
+    array = np.asarray(p_values, dtype=float)
+    if array.ndim != 1:
+        raise ValueError(f"p_values has shape {array.shape}; allowed: an array with 1 axes")
+    bad = ~np.isnan(array) & ~((array >= 0.0) & (array <= 1.0))
+    if bad.any():
+        raise ValueError(f"p_values contains {array[bad][0]}; allowed: p-values in [0, 1] or NaN")
+    adjusted = np.full(array.shape, np.nan)
+    finite = np.flatnonzero(~np.isnan(array))
+    order = finite[np.argsort(array[finite], kind="stable")]
+    m = order.size
+    steps = np.minimum(1.0, (m - np.arange(m)) * array[order])
+    adjusted[order] = np.maximum.accumulate(steps)
+    return adjusted

@@ -1,4 +1,4 @@
-"""jaxvis.stats against hand-worked values, scipy references and bootstrap properties."""
+"""jaxvis.stats against hand-worked values, scipy references, bootstrap properties and coverage."""
 
 from __future__ import annotations
 
@@ -132,6 +132,202 @@ def test_season_band_of_one_seed_is_the_curve_itself():
     np.testing.assert_allclose(high, mean)
 
 
+# --- Small-n estimators: Student-t / bootstrap-t means, Welch, MDD, Holm. ---
+
+T_2_975 = 4.302652729749464  # t_{2, 0.975}
+T_4_975 = 2.7764451051977987  # t_{4, 0.975}
+T_8_975, T_8_80 = 2.306004135204166, 0.8888895177670202  # t_{8, 0.975}, t_{8, 0.8}
+
+
+def test_mean_interval_of_one_two_three_is_the_student_t_interval():
+    # mean 2, s = 1, n = 3: 2 +- t_{2,0.975} / sqrt(3).
+    interval = stats.mean_interval([3, 1, 2])
+    assert interval.method == "t"
+    assert interval.low == pytest.approx(2 - T_2_975 / np.sqrt(3), rel=1e-12)
+    assert interval.high == pytest.approx(2 + T_2_975 / np.sqrt(3), rel=1e-12)
+    assert type(interval.low) is float and type(interval.high) is float
+    # A 50 % interval of [0, 4] (mean 2, s = 2 sqrt(2)) by scipy's quantile, and NaNs dropped.
+    low, high, method = stats.mean_interval([0, np.nan, 4], confidence=0.5)
+    half = scipy.stats.t.ppf(0.75, 1) * 2 * np.sqrt(2) / np.sqrt(2)
+    assert (low, high, method) == (pytest.approx(2 - half), pytest.approx(2 + half), "t")
+
+
+def test_mean_interval_switches_to_the_bootstrap_at_t_below_seeds():
+    below = stats.mean_interval(SAMPLE[: stats.T_BELOW_SEEDS - 1])
+    assert below.method == "t"
+    at = stats.mean_interval(SAMPLE[: stats.T_BELOW_SEEDS])
+    assert at.method == "bootstrap" and at.low < SAMPLE[:10].mean() < at.high
+
+
+def test_mean_interval_bootstrap_is_the_bootstrap_t_over_the_stratified_resamples():
+    # Record the stratified bootstrap's resamples (one task) with the same seed and invert the
+    # studentized pivot by hand: the interval must be exactly that bootstrap-t.
+    resamples = []
+
+    def record(resampled: np.ndarray) -> float:
+        resamples.append(resampled[:, 0])
+        return 0.0
+
+    stats.stratified_bootstrap_ci(SAMPLE[:, None], record, reps=300, seed=4)
+    resamples = np.array(resamples)  # [300, 12]
+    n, mean = SAMPLE.size, SAMPLE.mean()
+    se = SAMPLE.std(ddof=1) / np.sqrt(n)
+    pivots = (resamples.mean(axis=1) - mean) / (resamples.std(axis=1, ddof=1) / np.sqrt(n))
+    low_pivot, high_pivot = np.percentile(pivots, [2.5, 97.5])
+    interval = stats.mean_interval(SAMPLE, reps=300, seed=4)
+    assert interval == (
+        pytest.approx(mean - high_pivot * se),
+        pytest.approx(mean - low_pivot * se),
+        "bootstrap",
+    )
+    # Not the percentile bootstrap, whose interval is narrower at 12 seeds.
+    percentile = stats.bootstrap_ci(SAMPLE, np.mean, reps=300, seed=4)
+    assert interval.high - interval.low > 1.1 * (percentile[1] - percentile[0])
+    assert stats.mean_interval(SAMPLE, reps=300, seed=4) == interval
+    assert stats.mean_interval(SAMPLE, reps=300, seed=5) != interval
+
+
+def test_mean_interval_edge_cases():
+    nan = stats.mean_interval([np.nan, 0.5])
+    assert nan.method == "none" and np.isnan(nan.low) and np.isnan(nan.high)
+    assert stats.mean_interval([0.3]).method == "none"
+    assert stats.mean_interval(np.full(4, 0.7)) == (pytest.approx(0.7), pytest.approx(0.7), "t")
+    assert stats.mean_interval(np.full(12, 0.7)) == (0.7, 0.7, "bootstrap")
+    # 9 of 10 seeds at the cap 1.0: 0.9^10 = 35 % of the resamples are constant, the pivot's
+    # upper quantile is infinite, and the interval falls back to Student-t (9 df).
+    tied = np.array([1.0] * 9 + [0.8])
+    half = scipy.stats.t.ppf(0.975, 9) * tied.std(ddof=1) / np.sqrt(10)
+    assert stats.mean_interval(tied) == (
+        pytest.approx(0.98 - half),
+        pytest.approx(0.98 + half),
+        "t",
+    )
+
+
+@pytest.mark.parametrize(("n", "reps"), [(3, 2000), (5, 2000), (10, 500)])
+def test_mean_interval_covers_the_true_mean_95_percent_of_the_time(n, reps):
+    # 4000 normal samples, each through the public function (t below 10 seeds, bootstrap-t at
+    # 10). The percentile bootstrap covered 74 / 84 / 90 % here; see the module docstring.
+    rng = np.random.default_rng(n)
+    samples = rng.normal(loc=0.3, scale=2.0, size=(4000, n))
+    intervals = [stats.mean_interval(s, reps=reps, seed=i) for i, s in enumerate(samples)]
+    assert {interval.method for interval in intervals} == {"t" if n < 10 else "bootstrap"}
+    coverage = np.mean([low <= 0.3 <= high for low, high, _ in intervals])
+    assert 0.935 <= coverage <= 0.965, coverage
+
+
+def test_difference_interval_hand_cases():
+    # Equal n and SDs: s^2 = 1 each, se^2 = 1/3 + 1/3, Welch df = (2/3)^2 / (2 (1/3)^2 / 2) = 4.
+    difference, interval = stats.difference_interval([1, 2, 3], [5, 6, 7])
+    assert difference == -4.0
+    half = T_4_975 * np.sqrt(2 / 3)
+    assert interval == (pytest.approx(-4 - half), pytest.approx(-4 + half), "t")
+    # Unequal: x = 1..4 (s^2 = 5/3), y = (2, 4, 9) (s^2 = 13): se^2 = 5/12 + 13/3 = 57/12,
+    # df = (57/12)^2 / ((5/12)^2 / 3 + (13/3)^2 / 2) = 2.3884
+    difference, interval = stats.difference_interval([1, 2, 3, 4, np.nan], [2, 4, 9])
+    df = (57 / 12) ** 2 / ((5 / 12) ** 2 / 3 + (13 / 3) ** 2 / 2)
+    assert df == pytest.approx(2.388385, abs=1e-6)
+    half = scipy.stats.t.ppf(0.975, df) * np.sqrt(57 / 12)
+    assert difference == -2.5
+    assert interval == (pytest.approx(-2.5 - half), pytest.approx(-2.5 + half), "t")
+    # Constant x, df = n_y - 1 = 2: the y side's quantile alone.
+    difference, interval = stats.difference_interval([1, 1, 1], [1, 2, 3])
+    half = T_2_975 * np.sqrt(1 / 3)
+    assert interval == (pytest.approx(-1 - half), pytest.approx(-1 + half), "t")
+
+
+def test_difference_interval_edge_cases():
+    difference, interval = stats.difference_interval([1.0, np.nan], [0.0, 2.0])
+    assert difference == 0.0 and interval.method == "none" and np.isnan(interval.low)
+    difference, interval = stats.difference_interval([np.nan], [0.0, 2.0])
+    assert np.isnan(difference) and interval.method == "none"
+    assert stats.difference_interval([2, 2], [1, 1, 1]) == (1.0, (1.0, 1.0, "t"))
+
+
+def test_difference_interval_covers_the_true_difference_95_percent_of_the_time():
+    # n = 5 vs 5 with SDs 0.5 and 2 (unequal variances, where a pooled interval is off).
+    rng = np.random.default_rng(11)
+    x = rng.normal(1.0, 0.5, size=(4000, 5))
+    y = rng.normal(0.25, 2.0, size=(4000, 5))
+    covered = [low <= 0.75 <= high for _, (low, high, _) in map(stats.difference_interval, x, y)]
+    assert 0.935 <= np.mean(covered) <= 0.965, np.mean(covered)
+
+
+@pytest.mark.parametrize(
+    ("x", "y"),
+    [
+        ([1, 2, 3, 4], [2, 4, 9]),
+        (SAMPLE[:5], SAMPLE[5:] + 0.2),
+        ([0.1, 0.3], [0.2, 0.25, 0.4, 0.3, 0.35, 0.1]),
+    ],
+)
+def test_welch_p_value_matches_scipy(x, y):
+    expected = scipy.stats.ttest_ind(x, y, equal_var=False).pvalue
+    assert stats.welch_p_value(x, y) == pytest.approx(expected, rel=1e-12)
+    assert stats.welch_p_value(y, x) == pytest.approx(expected, rel=1e-12)
+
+
+def test_welch_p_value_edge_cases():
+    assert np.isnan(stats.welch_p_value([1.0], [1.0, 2.0]))
+    assert np.isnan(stats.welch_p_value([1.0, 2.0], [np.nan, 3.0]))
+    assert stats.welch_p_value([2, 2, 2], [2, 2]) == 1.0
+    assert stats.welch_p_value([2, 2, 2], [3, 3]) == 0.0
+    expected = scipy.stats.ttest_ind([1, 2, 3], [2, 5], equal_var=False).pvalue
+    assert stats.welch_p_value([1, np.nan, 2, 3], [2, 5, np.nan]) == pytest.approx(expected)
+
+
+def test_minimum_detectable_difference_worked_value():
+    # 5 vs 5 seeds, SD 0.04, df = 8: (t_{8,0.975} + t_{8,0.8}) * 0.04 * sqrt(2/5) = 0.0808.
+    mdd = stats.minimum_detectable_difference(0.04, 5, 5)
+    assert mdd == pytest.approx((T_8_975 + T_8_80) * 0.04 * np.sqrt(0.4), rel=1e-12)
+    assert mdd == pytest.approx(0.0808, abs=1e-4)
+    # Unbalanced, other level and power, quantiles from scipy: df = 3 + 9 - 2 = 10.
+    expected = (
+        (scipy.stats.t.ppf(0.995, 10) + scipy.stats.t.ppf(0.9, 10)) * 2 * np.sqrt(1 / 3 + 1 / 9)
+    )
+    assert stats.minimum_detectable_difference(2, 3, 9, 0.99, 0.9) == pytest.approx(expected)
+    assert stats.minimum_detectable_difference(0.0, 5, 5) == 0.0
+    # More seeds detect less.
+    assert stats.minimum_detectable_difference(0.04, 10, 10) < mdd
+
+
+def test_minimum_detectable_difference_is_detected_with_the_asked_power():
+    # At the true difference MDD, a test at 0.05 on 5 vs 5 normal seeds (SD 0.04) rejects in
+    # about 80 % of 4000 draws: Welch a little less (df <= 8, about 78 %), the pooled t test
+    # closer (the approximation's own df; the exact noncentral-t power is 0.7985).
+    mdd = stats.minimum_detectable_difference(0.04, 5, 5)
+    rng = np.random.default_rng(5)
+    x = rng.normal(mdd, 0.04, size=(4000, 5))
+    y = rng.normal(0.0, 0.04, size=(4000, 5))
+    welch = scipy.stats.ttest_ind(x, y, axis=1, equal_var=False).pvalue
+    pooled = scipy.stats.ttest_ind(x, y, axis=1, equal_var=True).pvalue
+    assert 0.75 <= np.mean(welch < 0.05) <= 0.85, np.mean(welch < 0.05)
+    assert 0.77 <= np.mean(pooled < 0.05) <= 0.83, np.mean(pooled < 0.05)
+    # Half the MDD is detected far less often.
+    assert np.mean(scipy.stats.ttest_ind(x - mdd / 2, y, axis=1).pvalue < 0.05) < 0.4
+
+
+def test_holm_worked_example():
+    # Sorted: 0.005 * 4 = 0.02, 0.01 * 3 = 0.03, 0.03 * 2 = 0.06, 0.04 * 1 = 0.04 -> max 0.06.
+    np.testing.assert_allclose(stats.holm([0.01, 0.04, 0.03, 0.005]), [0.03, 0.06, 0.06, 0.02])
+    # Capped at 1, and NaNs pass through without counting in m (m = 2 here).
+    np.testing.assert_allclose(stats.holm([0.6, np.nan, 0.01]), [0.6, np.nan, 0.02])
+    np.testing.assert_allclose(stats.holm([0.3, 0.9, 0.5]), [0.9, 1.0, 1.0])
+    assert stats.holm([]).shape == (0,)
+    np.testing.assert_allclose(stats.holm([0.04]), [0.04])
+
+
+def test_holm_properties_on_random_p_values():
+    rng = np.random.default_rng(2)
+    p = rng.uniform(size=50) ** 3
+    adjusted = stats.holm(p)
+    order = np.argsort(p)
+    assert np.all(np.diff(adjusted[order]) >= 0)  # monotone in the sorted order
+    assert np.all(adjusted >= p) and np.all(adjusted <= 1.0)
+    assert np.all(adjusted <= np.minimum(1.0, 50 * p))  # never worse than Bonferroni
+    assert adjusted[order[0]] == pytest.approx(50 * p[order[0]])
+
+
 @pytest.mark.parametrize(
     ("call", "message"),
     [
@@ -145,6 +341,23 @@ def test_season_band_of_one_seed_is_the_curve_itself():
         (lambda: stats.probability_of_improvement_ci([[1]], [[1]], reps=-1), "reps=-1"),
         (lambda: stats.season_band(np.zeros((0, 3))), "values has shape"),
         (lambda: stats.season_band([[1.0]], confidence=1.5), "confidence=1.5"),
+        (lambda: stats.mean_interval([]), "scores has shape"),
+        (lambda: stats.mean_interval([[1, 2], [3, 4]]), r"scores has shape \(2, 2\)"),
+        (lambda: stats.mean_interval([1, np.inf]), "scores contains inf"),
+        (lambda: stats.mean_interval([1, 2], confidence=1.0), "confidence=1.0"),
+        (lambda: stats.mean_interval([1, 2], reps=0), "reps=0"),
+        (lambda: stats.difference_interval([], [1, 2]), "x has shape"),
+        (lambda: stats.difference_interval([1, 2], [-np.inf, 1]), "y contains -inf"),
+        (lambda: stats.difference_interval([1, 2], [1, 2], confidence=0), "confidence=0"),
+        (lambda: stats.welch_p_value([1, 2], [[1, 2]]), "y has shape"),
+        (lambda: stats.minimum_detectable_difference(-0.1, 5, 5), "sd=-0.1"),
+        (lambda: stats.minimum_detectable_difference(np.nan, 5, 5), "sd=nan"),
+        (lambda: stats.minimum_detectable_difference(0.1, 1, 5), "n_x=1"),
+        (lambda: stats.minimum_detectable_difference(0.1, 5, 2.5), "n_y=2.5"),
+        (lambda: stats.minimum_detectable_difference(0.1, 5, 5, confidence=2), "confidence=2"),
+        (lambda: stats.minimum_detectable_difference(0.1, 5, 5, power=1.0), "power=1.0"),
+        (lambda: stats.holm([0.5, 1.5]), "p_values contains 1.5"),
+        (lambda: stats.holm([[0.5]]), "p_values has shape"),
     ],
 )
 def test_bad_inputs_raise_value_errors_naming_the_value(call, message):
