@@ -14,15 +14,18 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxvis.agents import IPGAgent, PPOAgent, SACAgent, make_ipg, make_ppo, make_sac
+from jaxvis.agents.chance import ChanceAgent, make_chance
 from jaxvis.replay.her import HERConfig, parse_her, success_init
 from jaxvis.training.config import RunConfig
 from jaxvis.training.learners import LEARNERS, LearnerState
 from jaxvis.training.seeds import over_seeds
 from jaxvis.types import Transition
 
-MAKERS = {"sac": make_sac, "ppo": make_ppo, "ipg": make_ipg}
+MAKERS = {"sac": make_sac, "ppo": make_ppo, "ipg": make_ipg, "random": make_chance,
+          "zero": make_chance}  # fmt: skip
 # The agent classes, whose metric_names give metrics.csv's update columns (training.loop).
-AGENTS = {"sac": SACAgent, "ppo": PPOAgent, "ipg": IPGAgent}
+AGENTS = {"sac": SACAgent, "ppo": PPOAgent, "ipg": IPGAgent, "random": ChanceAgent,
+          "zero": ChanceAgent}  # fmt: skip
 
 
 @dataclasses.dataclass(frozen=True)

@@ -32,6 +32,7 @@ from typing import Any, NoReturn
 import gymnasium
 import yaml
 
+from jaxvis.agents.chance import RandomConfig, ZeroConfig
 from jaxvis.agents.ipg.config import IPGConfig
 from jaxvis.agents.ppo.config import PPOConfig
 from jaxvis.agents.sac.config import SACConfig
@@ -41,10 +42,13 @@ from jaxvis.training.seeds import SEED_PATHS
 from jaxvis.training.updates import UPDATE_LOOPS
 from jaxvis.validation import check_choice, check_int, reject
 
-AgentConfig = SACConfig | PPOConfig | IPGConfig
+AgentConfig = SACConfig | PPOConfig | IPGConfig | RandomConfig | ZeroConfig
 
-ALGOS = ("sac", "ppo", "ipg")
-AGENT_CONFIGS: dict[str, type] = {"sac": SACConfig, "ppo": PPOConfig, "ipg": IPGConfig}
+# Chance baselines (jaxvis.agents.chance): the same harness with uniform or zero actions.
+CHANCE_ALGOS = ("random", "zero")
+ALGOS = ("sac", "ppo", "ipg", *CHANCE_ALGOS)
+AGENT_CONFIGS: dict[str, type] = {"sac": SACConfig, "ppo": PPOConfig, "ipg": IPGConfig,
+                                  "random": RandomConfig, "zero": ZeroConfig}  # fmt: skip
 PRESETS = ("code", "paper-table")
 ENV_ALIASES = {
     "kuka": "jaxvis/KukaDiverseObject-v0",
@@ -91,7 +95,7 @@ _check_choice = partial(check_choice, "RunConfig")
 class RunConfig:
     """One training run: S seeds x E envs in one process (defaults: the paper's protocol)."""
 
-    algo: str = "ipg"  # 'sac' | 'ppo' | 'ipg'
+    algo: str = "ipg"  # 'sac' | 'ppo' | 'ipg', or a chance baseline 'random' | 'zero'
     # HER goal choice (paper Sec. III-F), one of replay.her.HER_NAMES; off-policy replay only
     # (not PPO). The '-F' variants use feature distance: the distance between the torso's
     # features of the goal and the next observation, not their pixels, decides the
@@ -124,6 +128,8 @@ class RunConfig:
         _check_choice("her", self.her, HER_NAMES)
         if self.algo == "ppo" and self.her != "none":
             _fail("her", self.her, "'none' with algo='ppo' (HER relabels a replay buffer)")
+        if self.algo in CHANCE_ALGOS and self.her != "none":
+            _fail("her", self.her, f"'none' with algo={self.algo!r} (a baseline learns nothing)")
         try:
             parse_her("future", **self.her_options)
         except ValueError as error:
@@ -366,6 +372,8 @@ def implied_overrides(algo: str, her: Any, env: Any = None) -> dict[str, Any]:
     """Agent settings that follow from run choices (lowest priority): HER -> the networks see
     the goal; a state-vector env -> the MLP torso."""
     agent: dict[str, Any] = {}
+    if algo in CHANCE_ALGOS:  # no network to adapt
+        return {"agent": agent}
     network: dict[str, Any] = {}
     if her in HER_NAMES and her != "none" and algo != "ppo":
         network["goal_conditioned"] = True

@@ -435,4 +435,18 @@ def _add_metrics(sums: Metrics, metrics: Metrics, active: jax.Array) -> Metrics:
     return {k: sums[k] + v if k in sums else v for k, v in added.items()}
 
 
-LEARNERS = {"ppo": PPOLearner, "ipg": IPGLearner, "sac": SACLearner}
+@dataclasses.dataclass
+class ChanceLearner(PPOLearner):
+    """A chance baseline (``jaxvis.agents.chance``): whole seasons, never an update."""
+
+    def __post_init__(self) -> None:
+        pass  # no update to build
+
+    def season_update(
+        self, learner: LearnerState, season: SeasonCollection, counters: Counters
+    ) -> tuple[LearnerState, Metrics]:
+        return learner, {}
+
+
+LEARNERS = {"ppo": PPOLearner, "ipg": IPGLearner, "sac": SACLearner,
+            "random": ChanceLearner, "zero": ChanceLearner}  # fmt: skip
