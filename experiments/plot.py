@@ -1,50 +1,213 @@
-"""Paper-style learning curves and a results table with confidence intervals for run directories.
+"""Paper-style figures, a results table and tests of the paper's claims for run directories.
 
-    python experiments/plot.py runs/ipg-none-* runs/ipg-luong-* --out plots/ \
-        --labels ipg,ipg+luong-1 --last 5 --reps 2000
+    python experiments/plot.py RUN_DIR... --out plots/ [--labels A,B,...] [--last 5] \
+        [--metric mean_season_score] [--chance RANDOM_RUN_DIR] \
+        [--claims experiments/claims.yaml] [--reps 2000]
 
-Writes ``curves.png`` (mean training and validation score per season with a 95 % bootstrap band
-across seeds, one colour per run) and ``table.md`` (printed too): per run the final validation
-score (mean of the last K seasons per seed), the last season's cumulative training success
-``mean_season_score`` (what the paper reported), each as mean, IQM and 95 % stratified-bootstrap
-CI across seeds, and the probability of improvement of every run over every other run of the
-same env. Estimators: ``jaxvis/stats.py``. Needs the ``plot`` extra (matplotlib).
+Run directories whose configs have equal ``method_key`` s (they differ only in ``seed``,
+``seeds``, ``seasons``, ``workers``, ``checkpoint_every`` or ``seed_path``) are pooled into one
+method: their seeds are concatenated as global seeds ``config.seed + local seed index``, and two
+pooled directories holding the same global seed are refused. When the runs compared have
+different season counts, a warning goes to stderr and every run is cut to the smallest (the
+common prefix). ``--labels`` names the methods, one label each, in first-appearance order.
+
+Writes into ``--out``:
+
+- ``curves.png``: the training panel (``--metric``, by default the cumulative mean season score
+  ``mean_season_score``, the paper's quantity) and the validation panel (``val_score``) against
+  env steps per seed, one line per method (the mean over seeds) with its 95 % band, on one
+  shared y-axis: "success rate" on the success envs (Kuka, ImageReach), else "return". Runs of
+  algo ``random`` or ``zero`` and the ``--chance`` runs are dashed grey horizontal lines at their
+  mean over seeds and seasons (the chance level).
+- ``final.png``: per method the two final scores, point and 95 % interval: the last season's
+  ``mean_season_score`` (training) and the mean ``val_score`` of the last ``--last`` seasons.
+- ``table.md`` (printed too): a caption (env, seeds per method, season length, seasons,
+  validation episodes, interval method), then per method n, seasons and both final scores as
+  mean and 95 % interval.
+- ``claims.md`` (with ``--claims FILE``, printed too): for each claim of the file (an ordered
+  pair of methods, e.g. ``experiments/claims.yaml``) the difference of means ``better - worse``
+  with its 95 % Welch interval, P(better > worse) with a stratified-bootstrap interval, the
+  seeds per side, the minimum detectable difference at 80 % power, the Welch p-value
+  Holm-adjusted over the claims with data, and a verdict: *supported* / *contradicted* (Holm
+  p < 0.05 and a positive / negative difference), *not resolved (better - worse < X at 95 %)*
+  (X: the interval's upper bound) or *no data* (a side without a run or with < 2 seeds).
+
+Interval rule (``jaxvis.stats.mean_interval``): below ``stats.T_BELOW_SEEDS`` (10) seeds a 95 %
+Student-t interval of the mean across seeds, from 10 seeds on a 95 % bootstrap-t (studentized
+bootstrap) interval; the curves' bands apply it per season to the seeds with a score in that
+season. The probability of improvement is reported only per claim, beside its corrected test.
+Needs the ``plot`` extra (matplotlib).
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 import sys
+import textwrap
+from collections.abc import Iterable
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
+import yaml
 
 from jaxvis import stats
-from jaxvis.training.config import CONFIG_FILENAME, RunConfig, read_config
-from jaxvis.training.curves import read_curves as curves_of_run
+from jaxvis.training.config import (
+    CHANCE_ALGOS,
+    CONFIG_FILENAME,
+    ENV_ALIASES,
+    RunConfig,
+    method_key,
+    read_config,
+)
+from jaxvis.training.curves import read_curves
 
-PANELS = (("season_score", "training (season score)"), ("val_score", "validation"))
-COLUMNS = ("season_score", "mean_season_score", "val_score")
+TRAIN = "train_cumulative"  # the last season's mean_season_score, per seed
+CUMULATIVE = "mean_season_score"
+VALIDATION = "val_score"
+COLUMNS = (CUMULATIVE, VALIDATION)  # read from every run, beside --metric
+SUCCESS_ENVS = ("jaxvis/KukaDiverseObject", "jaxvis/ImageReach")  # score = success rate
 CONFIDENCE = 0.95
+POWER = 0.8
+ALPHA = 0.05  # a claim's Holm-adjusted p-value must be below it
+MAX_CURVES = 5  # more methods in one figure make the bands unreadable
+MAX_TICKS = 12  # up to this many season ends get a tick each
+PANEL_TITLES = {"mean_season_score": "training: cumulative mean season score (mean_season_score)"}
+INTERVAL_NAMES = {
+    "t": "95 % Student-t CI across seeds",
+    "bootstrap": "95 % bootstrap-t CI across seeds",
+    "none": "no interval (fewer than 2 seeds)",
+}
+INTERVAL_SHORT = {"t": "Student-t", "bootstrap": "bootstrap", "none": "none (n < 2)"}
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+LINESTYLES = ("-", "-.", ":")  # dashed is the chance lines'
+CLAIM_KEYS = ("claim", "env", "better", "worse", "source")
+SPEC_KEYS = ("metric", "secondary", "claims")
 
 
-class Run(NamedTuple):
-    """One run directory's label, env and ``{column: [seeds, seasons]}`` curves."""
+class RunDir(NamedTuple):
+    """One run directory: its config, global seeds ``[s]`` and ``{column: [s, seasons]}``."""
 
-    label: str
-    env: str
+    path: Path
+    config: RunConfig
+    seeds: list[int]
     curves: dict[str, np.ndarray]
 
 
-def read_curves(run_dir: Path) -> dict[str, np.ndarray]:
-    """``{column: [seeds, seasons]}`` of ``run_dir/metrics.csv`` for COLUMNS
-    (``jaxvis.training.curves.read_curves``)."""
-    return curves_of_run(run_dir, COLUMNS)[1]
+class Method(NamedTuple):
+    """Pooled run directories of one ``method_key``: seeds sorted, ``{column: [n, seasons]}``."""
+
+    label: str
+    config: RunConfig  # the first directory's
+    seeds: list[int]
+    curves: dict[str, np.ndarray]
+
+    @property
+    def chance(self) -> bool:
+        return self.config.algo in CHANCE_ALGOS
+
+
+class Summary(NamedTuple):
+    """A final score's mean over the seeds and its 95 % interval."""
+
+    mean: float
+    interval: stats.Interval
+
+
+class Claim(NamedTuple):
+    text: str
+    env: str
+    better: tuple[str, ...]  # accepted method labels
+    worse: tuple[str, ...]
+    source: str
+
+
+class ClaimsSpec(NamedTuple):
+    metric: str
+    secondary: str | None
+    claims: list[Claim]
+
+
+class Comparison(NamedTuple):
+    """``better - worse`` on one metric: per-seed scores ``[n_x]``, ``[n_y]`` and the tests."""
+
+    x: np.ndarray
+    y: np.ndarray
+    difference: float
+    interval: stats.Interval
+    p_value: float
+    improvement: float
+    improvement_ci: tuple[float, float]
+    mdd: float
+
+
+# ---------------------------------------------------------------------------- reading, pooling
+
+
+def read_run(run_dir: Path, columns: Iterable[str]) -> RunDir:
+    """``run_dir``'s config and ``metrics.csv`` columns, seeds numbered globally.
+
+    Raises:
+        ValueError: an unreadable config or a ``metrics.csv`` without rows or ``columns``.
+    """
+    config = read_config(run_dir)
+    local, curves = read_curves(run_dir, tuple(dict.fromkeys(columns)))
+    return RunDir(run_dir, config, [config.seed + seed for seed in local], curves)
+
+
+def common_prefix(runs: list[RunDir], what: str) -> list[RunDir]:
+    """``runs`` cut to the smallest season count, with a warning on stderr when they differ."""
+    counts = [run.curves[VALIDATION].shape[1] for run in runs]
+    if len(set(counts)) > 1:
+        listed = ", ".join(f"{run.path}: {n}" for run, n in zip(runs, counts, strict=True))
+        print(
+            f"plot.py: warning: the {what} have different season counts ({listed}); using the"
+            f" first {min(counts)} seasons of each",
+            file=sys.stderr,
+        )
+    cut = min(counts)
+    return [run._replace(curves={k: v[:, :cut] for k, v in run.curves.items()}) for run in runs]
+
+
+def group_by_method(runs: list[RunDir]) -> list[list[RunDir]]:
+    """``runs`` grouped by ``method_key``, groups in first-appearance order."""
+    groups: dict[str, list[RunDir]] = {}
+    for run in runs:
+        groups.setdefault(method_key(run.config), []).append(run)
+    return list(groups.values())
+
+
+def pool(label: str, group: list[RunDir]) -> Method:
+    """One method from a group of same-method runs, rows sorted by global seed.
+
+    Raises:
+        ValueError: two runs of the group hold the same global seed.
+    """
+    owner: dict[int, Path] = {}
+    for run in group:
+        for seed in run.seeds:
+            if seed in owner:
+                raise ValueError(
+                    f"{str(owner[seed])!r} and {str(run.path)!r} are the same method and both"
+                    f" hold global seed {seed} (config.seed + local seed); pool only disjoint"
+                    " seed blocks"
+                )
+            owner[seed] = run.path
+    seeds = [seed for run in group for seed in run.seeds]
+    order = np.argsort(seeds, kind="stable")
+    curves = {
+        column: np.concatenate([run.curves[column] for run in group])[order]
+        for column in group[0].curves
+    }
+    return Method(label, group[0].config, sorted(seeds), curves)
 
 
 def default_label(config: RunConfig) -> str:
-    """``algo[+her MODE][+ATTENTION-ARCH][+stackN][+lstm]``, e.g. ``ipg+her future+luong-1``."""
+    """``algo[+her MODE][+ATTENTION-ARCH][+stackN][+lstm]``, e.g. ``ipg+her future+luong-1``;
+    the chance baselines (algo ``random``, ``zero``) are their algo's name."""
+    if config.algo in CHANCE_ALGOS:
+        return config.algo
     network = config.agent.network
     parts = [config.algo]
     if config.her != "none":
@@ -58,13 +221,53 @@ def default_label(config: RunConfig) -> str:
     return "+".join(parts)
 
 
-def run_labels(run_dirs: list[Path], configs: list[RunConfig]) -> list[str]:
-    """Default labels; runs whose config labels coincide are told apart by directory name."""
-    labels = [default_label(config) for config in configs]
+def method_labels(groups: list[list[RunDir]]) -> list[str]:
+    """Default labels; methods whose labels coincide are told apart by their first dir's name."""
+    labels = [default_label(group[0].config) for group in groups]
     return [
-        label if labels.count(label) == 1 else f"{label} ({run_dir.name})"
-        for label, run_dir in zip(labels, run_dirs, strict=True)
+        label if labels.count(label) == 1 else f"{label} ({group[0].path.name})"
+        for label, group in zip(labels, groups, strict=True)
     ]
+
+
+def run_dirs_in(path: Path) -> list[Path]:
+    """``[path]`` for a run directory; for a sweep point (``<sweep>/<point>``, a method
+    directory of the point store, ``jaxvis.training.sweep``) its seed blocks with a
+    ``metrics.csv``, in name order (blocks still pending are skipped)."""
+    if (path / CONFIG_FILENAME).is_file() or not path.is_dir():
+        return [path]
+    blocks = sorted(p.parent for p in path.glob(f"*/{CONFIG_FILENAME}"))
+    return [b for b in blocks if (b / "metrics.csv").is_file()] or [path]
+
+
+def load_methods(
+    dirs: list[Path], columns: tuple[str, ...], labels: list[str] | None, what: str
+) -> list[Method]:
+    """The methods of ``dirs`` (pooled, cut to a common prefix), labelled ``labels`` (one per
+    method) or by default.
+
+    Raises:
+        ValueError: a directory that is no run directory, duplicate global seeds within a
+            method, or a wrong number of ``labels``.
+    """
+    dirs = [block for run_dir in dirs for block in run_dirs_in(run_dir)]
+    for run_dir in dirs:
+        for filename in ("metrics.csv", CONFIG_FILENAME):
+            if not (run_dir / filename).is_file():
+                raise ValueError(f"{str(run_dir)!r} is not a run directory: no {filename}")
+    if not dirs:
+        return []
+    groups = group_by_method(common_prefix([read_run(d, columns) for d in dirs], what))
+    labels = labels or method_labels(groups)
+    if len(labels) != len(groups):
+        raise ValueError(
+            f"--labels has {len(labels)} labels for {len(groups)} methods (the run directories"
+            " pooled by method_key, in first-appearance order)"
+        )
+    return [pool(label, group) for label, group in zip(labels, groups, strict=True)]
+
+
+# --------------------------------------------------------------------------------- statistics
 
 
 def finite_seeds(values: np.ndarray) -> np.ndarray:
@@ -76,137 +279,532 @@ def finite_seeds(values: np.ndarray) -> np.ndarray:
     return totals[keep] / finite.sum(axis=1)[keep]
 
 
-def final_val_scores(run: Run, last: int) -> np.ndarray:
-    """``[seeds']``: the mean validation score of the last ``last`` seasons per seed."""
-    return finite_seeds(run.curves["val_score"][:, -last:])
+def check_metric(name: str) -> str:
+    """``name`` if it is a claims metric, else ValueError naming the allowed ones."""
+    if name == TRAIN or re.fullmatch(r"val_last[1-9]\d*", str(name)):
+        return name
+    raise ValueError(
+        f"unknown metric {name!r}; allowed: {TRAIN!r} (the last season's {CUMULATIVE}) or"
+        " 'val_lastK' (the mean val_score of the last K >= 1 seasons)"
+    )
 
 
-def final_train_success(run: Run) -> np.ndarray:
-    """``[seeds']``: the last season's cumulative training success ``mean_season_score``."""
-    return finite_seeds(run.curves["mean_season_score"][:, -1:])
+def metric_scores(method: Method, metric: str) -> np.ndarray:
+    """``[seeds']`` per-seed final scores: ``train_cumulative`` = the last season's
+    ``mean_season_score``; ``val_lastK`` = the mean ``val_score`` of the last K seasons."""
+    if metric == TRAIN:
+        return finite_seeds(method.curves[CUMULATIVE][:, -1:])
+    last = int(metric.removeprefix("val_last"))
+    return finite_seeds(method.curves[VALIDATION][:, -last:])
 
 
-def summary_cells(scores: np.ndarray, reps: int) -> list[str]:
-    """``[mean, IQM, 95 % CI]`` Markdown cells of per-seed ``scores`` ``[seeds]``."""
+def describe_metric(metric: str, seasons: int) -> str:
+    """What ``metric`` measures, for ``seasons`` recorded seasons."""
+    if metric == TRAIN:
+        return f"the last season's `{CUMULATIVE}` (cumulative training success) per seed"
+    last = int(metric.removeprefix("val_last"))
+    used = "" if last <= seasons else f"; all {seasons} here"
+    return f"the mean `{VALIDATION}` of the last {last} seasons per seed{used}"
+
+
+def interval(scores: np.ndarray, reps: int) -> stats.Interval:
+    """The rule's 95 % interval of the mean of ``scores`` ``[n]`` (nan bounds below 2)."""
     if scores.size == 0:
-        return ["n/a"] * 3
-    low, high = stats.stratified_bootstrap_ci(scores[:, None], np.mean, reps, CONFIDENCE)
-    return [f"{scores.mean():.3f}", f"{stats.iqm(scores):.3f}", f"[{low:.3f}, {high:.3f}]"]
+        return stats.Interval(np.nan, np.nan, "none")
+    return stats.mean_interval(scores, CONFIDENCE, reps)
 
 
-def results_table(runs: list[Run], last: int, reps: int) -> list[str]:
-    """Markdown lines: one row per run with the final validation and training scores."""
+def summarize(scores: np.ndarray, reps: int) -> Summary:
+    """Mean and interval of per-seed ``scores`` ``[n]`` (nan mean when empty)."""
+    mean = float(scores.mean()) if scores.size else np.nan
+    return Summary(mean, interval(scores, reps))
+
+
+def season_band(values: np.ndarray, reps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``[seeds, seasons]`` -> ``(mean, low, high)``, each ``[seasons]``: the mean over the
+    seeds with a score that season and its rule's interval (NaN without one / two seeds)."""
+    band = np.full((3, values.shape[1]), np.nan)
+    for season, column in enumerate(values.T):
+        finite = column[np.isfinite(column)]
+        if finite.size:
+            band[:, season] = [finite.mean(), *interval(finite, reps)[:2]]
+    return band[0], band[1], band[2]
+
+
+def chance_level(method: Method, column: str) -> float:
+    """The mean of ``column`` over all seeds and seasons with a score."""
+    values = method.curves[column]
+    return float(values[np.isfinite(values)].mean())
+
+
+def pooled_sd(x: np.ndarray, y: np.ndarray) -> float:
+    """The pooled seed standard deviation of ``x`` ``[n_x]`` and ``y`` ``[n_y]`` (each >= 2)."""
+    squares = (x.size - 1) * x.var(ddof=1) + (y.size - 1) * y.var(ddof=1)
+    return float(np.sqrt(squares / (x.size + y.size - 2)))
+
+
+def compare(x: np.ndarray, y: np.ndarray, reps: int) -> Comparison:
+    """Tests of ``mean(x) - mean(y)`` for per-seed scores ``x`` ``[n_x]``, ``y`` ``[n_y]``."""
+    difference, diff_interval = stats.difference_interval(x, y, CONFIDENCE)
+    improvement = stats.probability_of_improvement(x[:, None], y[:, None])
+    improvement_ci = stats.probability_of_improvement_ci(x[:, None], y[:, None], reps, CONFIDENCE)
+    mdd = stats.minimum_detectable_difference(pooled_sd(x, y), x.size, y.size, CONFIDENCE, POWER)
+    p_value = stats.welch_p_value(x, y)
+    return Comparison(x, y, difference, diff_interval, p_value, improvement, improvement_ci, mdd)
+
+
+# ------------------------------------------------------------------------------- text, tables
+
+
+def distinct(values: Iterable[object]) -> str:
+    """The distinct ``values`` in order, joined by `` / ``."""
+    return " / ".join(str(value) for value in dict.fromkeys(values))
+
+
+def interval_rule(methods: list[Method], summaries: list[Summary]) -> str:
+    """The interval method in use, e.g. ``95 % Student-t CI across seeds``, with the methods
+    of each when they differ."""
+    names: dict[str, list[str]] = {}
+    for method, summary in zip(methods, summaries, strict=True):
+        names.setdefault(INTERVAL_NAMES[summary.interval.method], []).append(method.label)
+    if len(names) == 1:
+        return next(iter(names))
+    return "; ".join(f"{name} ({', '.join(labels)})" for name, labels in names.items())
+
+
+def caption(methods: list[Method], summaries: list[Summary]) -> str:
+    """Env, seeds per method, season length, seasons, validation episodes, interval method."""
+    counts = [len(method.seeds) for method in methods]
+    seeds = (
+        f"{counts[0]} seeds per method"
+        if len(set(counts)) == 1
+        else "seeds per method: " + ", ".join(f"{m.label} {len(m.seeds)}" for m in methods)
+    )
+    seasons = methods[0].curves[VALIDATION].shape[1]
+    steps = distinct(method.config.season_steps for method in methods)
+    episodes = distinct(method.config.eval_episodes for method in methods)
+    return (
+        f"{distinct(method.config.env for method in methods)}; {seeds}; {seasons} seasons of"
+        f" {steps} env steps per seed; {episodes} deterministic validation episodes per seed"
+        f" after each season; mean over seeds with {interval_rule(methods, summaries)}."
+    )
+
+
+def interval_cell(summary: Summary) -> str:
+    low, high, _ = summary.interval
+    return "n/a" if np.isnan(low) else f"[{low:.3f}, {high:.3f}]"
+
+
+def mean_cell(summary: Summary) -> str:
+    return "n/a" if np.isnan(summary.mean) else f"{summary.mean:.3f}"
+
+
+def results_table(
+    methods: list[Method], finals: dict[str, list[Summary]], val_metric: str
+) -> list[str]:
+    """Markdown lines: per method n, seasons and both final scores (mean, 95 % interval)."""
+    seasons = methods[0].curves[VALIDATION].shape[1]
     lines = [
-        f"Final validation = mean `val_score` of the last {last} seasons per seed; training"
-        " cumulative = the last season's `mean_season_score` (the mean season score over all"
-        " seasons: on Kuka the training success rate the paper reports); CIs: 95 % stratified"
-        f" bootstrap of the mean across seeds ({reps} resamples).",
+        f"Final validation = {describe_metric(val_metric, seasons)}; training cumulative ="
+        f" {describe_metric(TRAIN, seasons)}, on Kuka the training success rate the paper"
+        " reports. n = seeds pooled per method; interval = the 95 % interval of the mean"
+        f" across seeds (Student-t below {stats.T_BELOW_SEEDS} seeds, bootstrap-t"
+        " from there on).",
         "",
-        "| run | env | seeds | seasons | final val mean | final val IQM | final val 95 % CI"
-        " | train cumulative mean | train cumulative IQM | train cumulative 95 % CI |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| method | env | n | seasons | final val mean | final val 95 % interval"
+        " | train cumulative mean | train cumulative 95 % interval | interval |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for run in runs:
-        seeds, seasons = run.curves["val_score"].shape
-        cells = [run.label, run.env, str(seeds), str(seasons)]
-        cells += summary_cells(final_val_scores(run, last), reps)
-        cells += summary_cells(final_train_success(run), reps)
+    for i, method in enumerate(methods):
+        val, train = finals[val_metric][i], finals[TRAIN][i]
+        cells = [method.label, method.config.env, str(len(method.seeds)), str(seasons)]
+        cells += [mean_cell(val), interval_cell(val), mean_cell(train), interval_cell(train)]
+        cells.append(INTERVAL_SHORT[train.interval.method])
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 
 
-def improvement_table(runs: list[Run], last: int, reps: int) -> list[str]:
-    """Markdown lines: P(X > Y) on the final validation score for every same-env pair."""
-    lines = [
-        "## Probability of improvement (final validation score)",
-        "",
-        "| env | X | Y | P(X > Y) | 95 % CI |",
-        "|---|---|---|---|---|",
+def matching(methods: list[Method], env: str, labels: tuple[str, ...]) -> list[Method]:
+    """The methods of ``env`` (an id or alias) whose label or default label is in ``labels``."""
+    env = ENV_ALIASES.get(env, env)
+    return [
+        method
+        for method in methods
+        if method.config.env == env
+        and (method.label in labels or default_label(method.config) in labels)
     ]
-    for x in runs:
-        for y in runs:
-            x_scores, y_scores = final_val_scores(x, last), final_val_scores(y, last)
-            if x is y or x.env != y.env or not x_scores.size or not y_scores.size:
-                continue
-            point = stats.probability_of_improvement(x_scores[:, None], y_scores[:, None])
-            low, high = stats.probability_of_improvement_ci(
-                x_scores[:, None], y_scores[:, None], reps, CONFIDENCE
-            )
-            lines.append(
-                f"| {x.env} | {x.label} | {y.label} | {point:.3f} | [{low:.3f}, {high:.3f}] |"
-            )
-    if len(lines) == 4:
-        lines.append("| (no two runs of the same env) | | | | |")
+
+
+def claim_sides(claim: Claim, methods: list[Method]) -> tuple[list[Method], list[Method]]:
+    return matching(methods, claim.env, claim.better), matching(methods, claim.env, claim.worse)
+
+
+def claim_comparison(
+    claim: Claim, methods: list[Method], metric: str, reps: int
+) -> Comparison | str:
+    """The comparison on ``metric``, or why there is none (``no data``, ``ambiguous ...``)."""
+    sides = claim_sides(claim, methods)
+    if any(len(side) > 1 for side in sides):
+        labels = ", ".join(method.label for side in sides if len(side) > 1 for method in side)
+        return f"ambiguous: {labels} all match; list one label per side"
+    if not all(sides):
+        return "no data"
+    x, y = (metric_scores(side[0], metric) for side in sides)
+    return compare(x, y, reps) if min(x.size, y.size) >= 2 else "no data"
+
+
+def verdict(comparison: Comparison, adjusted_p: float) -> str:
+    """supported / contradicted at Holm-adjusted p < ALPHA, else not resolved with the bound."""
+    if adjusted_p < ALPHA:
+        return "supported" if comparison.difference > 0 else "contradicted"
+    return f"not resolved (better - worse < {comparison.interval.high:.3f} at 95 %)"
+
+
+def difference_cell(comparison: Comparison | str) -> str:
+    if isinstance(comparison, str):
+        return "n/a"
+    low, high, _ = comparison.interval
+    return f"{comparison.difference:+.3f} [{low:+.3f}, {high:+.3f}]"
+
+
+def side_cell(side: list[Method], scores: np.ndarray | None) -> str:
+    """``label (n=N)`` of the matched method, ``(no run)``, or the labels of several."""
+    if len(side) != 1:
+        return "(no run)" if not side else " / ".join(method.label for method in side)
+    return f"{side[0].label} (n={len(side[0].seeds) if scores is None else scores.size})"
+
+
+def claims_header(spec: ClaimsSpec, seasons: int, reps: int, tested: int) -> list[str]:
+    """Markdown lines: what the metrics, columns and verdicts mean, and the table's head."""
+    metrics = f"Primary metric `{spec.metric}`: {describe_metric(spec.metric, seasons)}."
+    if spec.secondary:
+        metrics += (
+            f" Secondary `{spec.secondary}`: {describe_metric(spec.secondary, seasons)}"
+            " (descriptive: difference and interval only, no verdict)."
+        )
+    family = f"{tested} claim{'' if tested == 1 else 's'} with data"
+    columns = ["claim", "env", "better", "worse", f"better - worse [95 % CI] ({spec.metric})"]
+    columns += ["P(better > worse) [95 % CI]", "MDD (80 % power)", "Holm p", "verdict"]
+    columns += [f"better - worse [95 % CI] ({spec.secondary})"] if spec.secondary else []
+    columns.append("source")
+    return [
+        metrics,
+        "",
+        "better - worse: the difference of the means over seeds with its 95 % Welch t interval"
+        " (not adjusted for multiplicity); P(better > worse): the probability of improvement"
+        f" with its 95 % stratified-bootstrap interval ({reps} resamples; descriptive,"
+        " uncorrected); n: seeds per side; MDD: the minimum detectable difference of a"
+        " two-sided 5 % test at 80 % power, from the pooled seed SD; Holm p: the two-sided"
+        f" Welch p-value, Holm-adjusted over the {family}. Verdict: *supported* /"
+        " *contradicted* = Holm p < 0.05 and a positive / negative difference; *not resolved"
+        " (better - worse < X at 95 %)* = otherwise, X the upper bound of the interval; *no"
+        " data* = a side has no run or fewer than 2 seeds.",
+        "",
+        "| " + " | ".join(columns) + " |",
+        "|" + "---|" * len(columns),
+    ]
+
+
+def claims_table(spec: ClaimsSpec, methods: list[Method], reps: int) -> list[str]:
+    """Markdown lines: every claim of ``spec`` tested on ``methods``, Holm over those with
+    data."""
+    primary = [claim_comparison(claim, methods, spec.metric, reps) for claim in spec.claims]
+    tested = [c for c in primary if not isinstance(c, str)]
+    adjusted = iter(stats.holm([c.p_value for c in tested]) if tested else [])
+    seasons = methods[0].curves[VALIDATION].shape[1]
+    lines = claims_header(spec, seasons, reps, len(tested))
+    for claim, comparison in zip(spec.claims, primary, strict=True):
+        better, worse = claim_sides(claim, methods)
+        x, y = (None, None) if isinstance(comparison, str) else (comparison.x, comparison.y)
+        cells = [claim.text, claim.env, side_cell(better, x), side_cell(worse, y)]
+        cells.append(difference_cell(comparison))
+        if isinstance(comparison, str):
+            cells += ["n/a", "n/a", "n/a", comparison]
+        else:
+            p, (low, high) = next(adjusted), comparison.improvement_ci
+            cells += [f"{comparison.improvement:.2f} [{low:.2f}, {high:.2f}]"]
+            cells += [f"{comparison.mdd:.3f}", f"{p:.3f}", verdict(comparison, p)]
+        if spec.secondary:
+            cells.append(difference_cell(claim_comparison(claim, methods, spec.secondary, reps)))
+        cells.append(claim.source)
+        lines.append("| " + " | ".join(cells) + " |")
     return lines
 
 
-def plot_curves(runs: list[Run], out: Path, reps: int) -> None:
-    """Write the two-panel mean-and-band learning curves to ``out`` (PNG)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.ticker import MaxNLocator
-
-    fig, axes = plt.subplots(1, len(PANELS), figsize=(10, 3.6), constrained_layout=True)
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for i, run in enumerate(runs):
-        colour = colours[i % len(colours)]
-        for ax, (column, title) in zip(axes, PANELS, strict=True):
-            mean, low, high = stats.season_band(run.curves[column], reps, CONFIDENCE)
-            seasons = np.arange(1, mean.size + 1)  # season k = k seasons finished
-            ax.fill_between(seasons, low, high, color=colour, alpha=0.25, linewidth=0)
-            seeds = run.curves[column].shape[0]
-            ax.plot(seasons, mean, color=colour, linewidth=2, label=f"{run.label} ({seeds} seeds)")
-            ax.set(title=title, xlabel="season")
-            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    axes[0].set_ylabel(f"mean score ({CONFIDENCE:.0%} bootstrap CI)")
-    axes[-1].legend(fontsize=7)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+def label_list(value: object, where: str) -> tuple[str, ...]:
+    """A claim side: one label or a non-empty list of labels."""
+    labels = [value] if isinstance(value, str) else value
+    if not isinstance(labels, list) or not labels or not all(isinstance(v, str) for v in labels):
+        raise ValueError(f"{where} is {value!r}; allowed: a method label or a list of labels")
+    return tuple(labels)
 
 
-def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, list[Run]]:
-    """Parsed options and the loaded runs; bad input exits 2 via ``parser.error``."""
+def parse_claim(entry: object, where: str) -> Claim:
+    """One ``claims:`` entry, a mapping with exactly CLAIM_KEYS."""
+    if not isinstance(entry, dict):
+        raise ValueError(f"{where} is {entry!r}; allowed: a mapping with keys {CLAIM_KEYS}")
+    for key in CLAIM_KEYS:
+        if key not in entry:
+            raise ValueError(f"{where} lacks the key {key!r} (needed: {', '.join(CLAIM_KEYS)})")
+    unknown = sorted(set(entry) - set(CLAIM_KEYS))
+    if unknown:
+        raise ValueError(f"{where} has unknown keys {unknown}; allowed: {', '.join(CLAIM_KEYS)}")
+    better = label_list(entry["better"], f"{where}.better")
+    worse = label_list(entry["worse"], f"{where}.worse")
+    return Claim(str(entry["claim"]), str(entry["env"]), better, worse, str(entry["source"]))
+
+
+def read_claims(path: Path) -> ClaimsSpec:
+    """The claims file: ``metric``, optional ``secondary``, a non-empty ``claims`` list.
+
+    Raises:
+        ValueError: unreadable YAML, a missing or unknown key or an unknown metric, naming it
+            and the file.
+    """
+    try:
+        data = yaml.safe_load(path.read_text())
+        if not isinstance(data, dict):
+            raise ValueError(f"the file holds {type(data).__name__}; allowed: a mapping")
+        for key in ("metric", "claims"):
+            if key not in data:
+                raise ValueError(f"the key {key!r} is missing")
+        unknown = sorted(set(data) - set(SPEC_KEYS))
+        if unknown:
+            raise ValueError(f"unknown keys {unknown}; allowed: {', '.join(SPEC_KEYS)}")
+        secondary = data.get("secondary")
+        if not isinstance(data["claims"], list) or not data["claims"]:
+            raise ValueError("'claims' must be a non-empty list")
+        return ClaimsSpec(
+            check_metric(data["metric"]),
+            None if secondary is None else check_metric(secondary),
+            [parse_claim(entry, f"claims[{i}]") for i, entry in enumerate(data["claims"])],
+        )
+    except (OSError, yaml.YAMLError, ValueError) as error:
+        raise ValueError(f"--claims {str(path)!r}: {error}") from None
+
+
+# ------------------------------------------------------------------------------------ figures
+
+
+def score_name(methods: list[Method]) -> str:
+    """``success rate`` when every env is a success env, ``return`` when none is."""
+    success = {method.config.env.startswith(SUCCESS_ENVS) for method in methods}
+    if len(success) > 1:
+        return "success rate / return"
+    return "success rate" if success == {True} else "return"
+
+
+def new_figure(size: tuple[float, float], text: str, sharex: bool = False):
+    """A constrained-layout Agg figure with two side-by-side axes sharing y, and ``text``
+    wrapped as its suptitle."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=size, dpi=120, layout="constrained")
+    FigureCanvasAgg(figure)
+    axes = figure.subplots(1, 2, sharey=True, sharex=sharex)
+    figure.suptitle(textwrap.fill(text, 130), fontsize=8.5)
+    return figure, axes
+
+
+def draw_chance(ax, chance: list[Method], column: str, vertical: bool = False) -> None:
+    """Each chance method as a dashed grey line at its mean of ``column``."""
+    line = ax.axvline if vertical else ax.axhline
+    for i, method in enumerate(chance):
+        grey = f"{0.3 + 0.2 * (i % 3):.1f}"
+        level = chance_level(method, column)
+        line(
+            level,
+            color=grey,
+            linestyle="--",
+            linewidth=1.4,
+            zorder=1,
+            label=f"{method.label} (chance, {level:.2f})",
+        )
+
+
+def draw_curve(ax, index: int, method: Method, column: str, reps: int) -> np.ndarray:
+    """``method``'s mean of ``column`` per season with its band; returns the x values
+    ``[seasons]``, the env steps per seed at each season's end."""
+    mean, low, high = season_band(method.curves[column], reps)
+    steps = method.config.season_steps * np.arange(1, mean.size + 1)  # season k ends at k * N
+    colour = f"C{index % 10}"
+    ax.fill_between(steps, low, high, color=colour, alpha=0.15, linewidth=0, zorder=2)
+    ax.plot(
+        steps,
+        mean,
+        color=colour,
+        linewidth=1.8,
+        zorder=3,
+        linestyle=LINESTYLES[index % len(LINESTYLES)],
+        marker=MARKERS[index % len(MARKERS)],
+        markersize=5,
+        label=f"{method.label} ({len(method.seeds)} seeds)",
+    )
+    return steps
+
+
+def style_score_axis(ax, methods: list[Method], axis: str) -> None:
+    """Success rates get the range [0, 1] on ``axis`` ('x' or 'y'), with a small margin."""
+    if score_name(methods) == "success rate":
+        getattr(ax, f"set_{axis}lim")(-0.03, 1.03)
+
+
+def plot_curves(
+    methods: list[Method], chance: list[Method], metric: str, text: str, out: Path, reps: int
+) -> None:
+    """``out`` (PNG): training (``metric``) and validation panels, one curve per method and a
+    dashed line per ``chance`` method."""
+    curves = [method for method in methods if not method.chance]
+    if len(curves) > MAX_CURVES:
+        print(
+            f"plot.py: warning: {len(curves)} methods in one figure (more than {MAX_CURVES}):"
+            " the bands overlap; plot fewer at a time",
+            file=sys.stderr,
+        )
+    figure, axes = new_figure((11, 4.8), text)
+    episodes = distinct(method.config.eval_episodes for method in methods)
+    panels = (
+        (metric, PANEL_TITLES.get(metric, f"training: {metric}")),
+        (VALIDATION, f"validation: {episodes} deterministic episodes per season"),
+    )
+    season = distinct(method.config.season_steps for method in methods)
+    for ax, (column, title) in zip(axes, panels, strict=True):
+        ends = {int(x) for i, m in enumerate(curves) for x in draw_curve(ax, i, m, column, reps)}
+        draw_chance(ax, chance, column)
+        ax.set(title=title, xlabel=f"env steps per seed (season = {season} steps)")
+        if len(ends) <= MAX_TICKS:
+            ax.set_xticks(sorted(ends))
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel(score_name(methods))
+    style_score_axis(axes[0], methods, "y")
+    handles, labels = axes[0].get_legend_handles_labels()
+    figure.legend(
+        handles,
+        labels,
+        loc="outside lower center",
+        ncol=min(len(labels), 3),
+        fontsize=8,
+        frameon=False,
+    )
+    figure.savefig(out)
+
+
+def plot_final(
+    methods: list[Method],
+    chance: list[Method],
+    finals: dict[str, list[Summary]],
+    val_metric: str,
+    text: str,
+    out: Path,
+) -> None:
+    """``out`` (PNG): per method the two final scores, point and 95 % interval, one row
+    each, and a dashed line per ``chance`` method."""
+    rows = [i for i, method in enumerate(methods) if not method.chance]
+    figure, axes = new_figure((10, 2.0 + 0.42 * max(len(rows), 1)), text, sharex=True)
+    seasons = methods[0].curves[VALIDATION].shape[1]
+    last = min(int(val_metric.removeprefix("val_last")), seasons)
+    panels = (
+        (TRAIN, CUMULATIVE, "training: last season's mean_season_score"),
+        (val_metric, VALIDATION, f"validation: mean of the last {last} seasons"),
+    )
+    for ax, (metric, column, title) in zip(axes, panels, strict=True):
+        for row, i in enumerate(rows):
+            summary = finals[metric][i]
+            low, high, _ = summary.interval
+            error = [[summary.mean - low], [high - summary.mean]] if np.isfinite(low) else None
+            ax.errorbar(
+                summary.mean,
+                row,
+                xerr=error,
+                fmt=MARKERS[row % len(MARKERS)],
+                color=f"C{row % 10}",
+                capsize=4,
+                markersize=6,
+                zorder=3,
+            )
+        draw_chance(ax, chance, column, vertical=True)
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel(score_name(methods))
+        ax.grid(alpha=0.3, axis="x")
+        if chance:
+            ax.legend(fontsize=7, loc="best")
+    style_score_axis(axes[0], methods, "x")
+    labels = [f"{methods[i].label} (n={len(methods[i].seeds)})" for i in rows]
+    axes[0].set_yticks(range(len(rows)), labels)
+    axes[0].set_ylim(len(rows) - 0.5, -0.5)  # the first method on top
+    figure.savefig(out)
+
+
+# ---------------------------------------------------------------------------------------- CLI
+
+
+def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, list[Method], list[Method]]:
+    """Parsed options, the methods and the ``--chance`` methods; bad input exits 2."""
     parser = argparse.ArgumentParser(prog="plot.py", description=__doc__.splitlines()[0])
-    parser.add_argument("runs", nargs="+", type=Path, help="run directories")
+    parser.add_argument(
+        "runs", nargs="+", type=Path, help="run directories, or sweep points (their seed blocks)"
+    )
     parser.add_argument("--out", type=Path, default=Path("plots"), help="output directory")
-    parser.add_argument("--labels", help="comma-separated labels, one per run")
-    parser.add_argument("--last", type=int, default=5, help="seasons in the final score (K)")
+    parser.add_argument("--labels", help="comma-separated labels, one per method (pooled)")
+    parser.add_argument("--last", type=int, default=5, help="seasons in the final validation")
+    parser.add_argument(
+        "--metric",
+        default=CUMULATIVE,
+        help="metrics.csv column of the training panel (default: mean_season_score)",
+    )
+    parser.add_argument(
+        "--chance",
+        type=Path,
+        action="append",
+        default=[],
+        help="a run drawn as a chance line (repeatable)",
+    )
+    parser.add_argument("--claims", type=Path, help="claims YAML file: writes claims.md")
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
     args = parser.parse_args(argv)
     for name in ("last", "reps"):
         if getattr(args, name) < 1:
             parser.error(f"--{name}={getattr(args, name)} is not allowed; allowed: int >= 1")
-    for run_dir in args.runs:
-        for filename in ("metrics.csv", CONFIG_FILENAME):
-            if not (run_dir / filename).is_file():
-                parser.error(f"{str(run_dir)!r} is not a run directory: no {filename}")
+    columns = (args.metric, *COLUMNS)
+    labels = args.labels.split(",") if args.labels else None
     try:
-        configs = [read_config(run_dir) for run_dir in args.runs]
-        curves = [read_curves(run_dir) for run_dir in args.runs]
+        args.claims = read_claims(args.claims) if args.claims else None
+        methods = load_methods(args.runs, columns, labels, "runs")
+        chance = load_methods(args.chance, columns, None, "--chance runs")
     except ValueError as error:
         parser.error(str(error))
-    labels = args.labels.split(",") if args.labels else run_labels(args.runs, configs)
-    if len(labels) != len(args.runs):
-        parser.error(f"--labels has {len(labels)} labels for {len(args.runs)} run directories")
-    runs = [
-        Run(label, config.env, run_curves)
-        for label, config, run_curves in zip(labels, configs, curves, strict=True)
-    ]
-    return args, runs
+    return args, methods, chance
+
+
+def write_and_print(path: Path, lines: list[str]) -> None:
+    text = "\n".join(lines) + "\n"
+    path.write_text(text)
+    print(text)
 
 
 def main(argv: list[str] | None = None) -> int:
-    args, runs = parse_args(argv)
+    args, methods, chance = parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    plot_curves(runs, args.out / "curves.png", args.reps)
-    lines = ["# Results", ""] + results_table(runs, args.last, args.reps)
-    lines += [""] + improvement_table(runs, args.last, args.reps)
-    table = "\n".join(lines) + "\n"
-    (args.out / "table.md").write_text(table)
-    print(table, end="")
-    print(f"wrote {args.out / 'curves.png'} and {args.out / 'table.md'}")
+    val_metric = f"val_last{args.last}"
+    finals = {
+        metric: [summarize(metric_scores(method, metric), args.reps) for method in methods]
+        for metric in (TRAIN, val_metric)
+    }
+    text = caption(methods, finals[TRAIN])
+    chance += [method for method in methods if method.chance]  # positional random/zero runs
+    plot_curves(methods, chance, args.metric, text, args.out / "curves.png", args.reps)
+    plot_final(methods, chance, finals, val_metric, text, args.out / "final.png")
+    written = ["curves.png", "final.png", "table.md"]
+    write_and_print(
+        args.out / "table.md",
+        ["# Results", "", text, ""] + results_table(methods, finals, val_metric),
+    )
+    if args.claims:
+        lines = ["# Claims", "", text, ""] + claims_table(args.claims, methods, args.reps)
+        write_and_print(args.out / "claims.md", lines)
+        written.append("claims.md")
+    print(f"wrote {', '.join(str(args.out / name) for name in written)}")
     return 0
 
 

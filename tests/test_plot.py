@@ -1,18 +1,21 @@
-"""experiments/plot.py turns two tiny real runs into curves.png and table.md, and refuses bad
-input with exit status 2."""
+"""experiments/plot.py on synthetic run directories (a hand-written metrics.csv beside a real
+config.json): pooling, figures, the results table, the claims table, and exit status 2 on bad
+input."""
 
 from __future__ import annotations
 
 import importlib.util
-import math
 import re
-import shutil
 import subprocess
 import sys
+import types
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from jaxvis import stats
+from jaxvis.training.config import build_run_config, write_config
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "experiments" / "plot.py"
@@ -21,11 +24,51 @@ plot = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(plot)
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+HEADER = "seed,season,env_steps,episodes,season_score,mean_season_score,val_score"
+SEASON_STEPS = 64
 
 
-@pytest.fixture(scope="module")
-def runs(tiny_runs) -> tuple[Path, Path]:
-    return tiny_runs["plain"], tiny_runs["luong"]
+def make_run(path: Path, scores, seed: int = 0, **options) -> Path:
+    """A run directory whose local seed ``i`` scores ``scores[i]`` ``[seasons]`` each season
+    (training; validation = 0.9 x training), with ``run.py``-style ``options`` (algo, her,
+    attention, arch, env, ...) in its config.json."""
+    scores = np.asarray(scores, dtype=float)  # [seeds, seasons]
+    config = build_run_config(
+        {"algo": "ipg", "env": "reach", "seeds": scores.shape[0], "seasons": scores.shape[1]}
+        | {"season_steps": SEASON_STEPS, "eval_episodes": 5, "seed": seed, **options}
+    )
+    write_config(config, path)
+    rows = [HEADER]
+    for local, curve in enumerate(scores):
+        cumulative = np.cumsum(curve) / np.arange(1, curve.size + 1)
+        for season, value in enumerate(curve):
+            steps = SEASON_STEPS * (season + 1)
+            rows.append(
+                f"{local},{season},{steps},{season + 1},{value},{cumulative[season]},{0.9 * value}"
+            )
+    (path / "metrics.csv").write_text("\n".join(rows) + "\n")
+    return path
+
+
+def noisy(level: float, seeds: int, seasons: int = 3, seed: int = 0) -> np.ndarray:
+    """``[seeds, seasons]`` scores around ``level`` (SD 0.03)."""
+    return level + 0.03 * np.random.default_rng(seed).standard_normal((seeds, seasons))
+
+
+def run_plot(args: list, capsys) -> tuple[int, str, str]:
+    code = plot.main([str(a) for a in args] + ["--reps", "200"])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def exit_2(args: list, capsys) -> str:
+    """``plot.main(args)``'s stderr, asserting that it exited with status 2."""
+    with pytest.raises(SystemExit) as exit_info:
+        plot.main([str(a) for a in args])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert "plot.py: error:" in err
+    return err
 
 
 def table_rows(table: str) -> list[list[str]]:
@@ -38,70 +81,252 @@ def numbers(cells: list[str]) -> list[float]:
     return [float(n) for cell in cells for n in re.findall(r"-?\d+\.\d+", cell)]
 
 
-def test_writes_a_png_and_a_table_with_both_runs(runs, tmp_path, capsys):
+@pytest.fixture(scope="module")
+def two_methods(tmp_path_factory) -> tuple[Path, Path]:
+    """ipg (2 seeds, 3 seasons) and ipg+luong-1 (3 seeds, 3 seasons) on ImageReach."""
+    root = tmp_path_factory.mktemp("runs")
+    plain = make_run(root / "plain", noisy(0.5, 2))
+    luong = make_run(root / "luong", noisy(0.6, 3, seed=1), attention="luong", arch=1)
+    return plain, luong
+
+
+def test_writes_figures_and_a_table_with_a_caption(two_methods, tmp_path, capsys):
     out = tmp_path / "plots"
-    assert plot.main([*map(str, runs), "--out", str(out), "--reps", "200"]) == 0
-    assert (out / "curves.png").read_bytes()[:8] == PNG_MAGIC
+    code, printed, _ = run_plot([*two_methods, "--out", out], capsys)
+    assert code == 0
+    for name in ("curves.png", "final.png"):
+        assert (out / name).read_bytes()[:8] == PNG_MAGIC
     table = (out / "table.md").read_text()
-    assert table in capsys.readouterr().out
-    results, improvement = table.split("## Probability of improvement")
-    rows = {row[0]: row for row in table_rows(results)[1:]}
+    assert table in printed and not (out / "claims.md").exists()
+    caption = table.splitlines()[2]
+    for fact in (
+        "jaxvis/ImageReach-v0",
+        "ipg 2, ipg+luong-1 3",
+        f"{SEASON_STEPS} env steps",
+        "3 seasons",
+        "5 deterministic validation episodes",
+        "95 % Student-t CI",
+    ):
+        assert fact in caption
+    assert "IQM" not in table and "Probability of improvement" not in table
+    rows = {row[0]: row for row in table_rows(table)[1:]}
     assert set(rows) == {"ipg", "ipg+luong-1"}
     assert rows["ipg"][1:4] == ["jaxvis/ImageReach-v0", "2", "3"]
-    assert rows["ipg+luong-1"][2:4] == ["3", "2"]
+    assert rows["ipg+luong-1"][2:4] == ["3", "3"]
     for row in rows.values():
-        values = numbers(row[4:])
-        assert len(values) == 8 and all(map(math.isfinite, values))
-    pairs = table_rows(improvement)[1:]
-    assert {(row[1], row[2]) for row in pairs} == {("ipg", "ipg+luong-1"), ("ipg+luong-1", "ipg")}
-    for row in pairs:
-        point, low, high = numbers(row[3:])
-        assert 0.0 <= low <= point <= high <= 1.0
+        mean_val, low_val, high_val, mean_train, low_train, high_train = numbers(row[4:8])
+        assert low_val <= mean_val <= high_val and low_train <= mean_train <= high_train
+        assert row[8] == "Student-t"
 
 
-def test_labels_and_last_are_used(runs, tmp_path, capsys):
+def test_two_seed_blocks_pool_into_the_numbers_of_one_run(tmp_path, capsys):
+    scores = noisy(0.4, 4, seasons=4, seed=3)
+    first = make_run(tmp_path / "first", scores[:2], seed=0, seeds=2)
+    second = make_run(tmp_path / "second", scores[2:], seed=2)
+    whole = make_run(tmp_path / "whole", scores, seed=0)
+    # The blocks given in reverse order: pooling sorts the rows by global seed.
+    assert run_plot([second, first, "--out", tmp_path / "pooled"], capsys)[0] == 0
+    assert run_plot([whole, "--out", tmp_path / "single"], capsys)[0] == 0
+    pooled = (tmp_path / "pooled" / "table.md").read_text()
+    assert pooled == (tmp_path / "single" / "table.md").read_text()
+    (row,) = table_rows(pooled)[1:]
+    assert row[:4] == ["ipg", "jaxvis/ImageReach-v0", "4", "4"]
+    assert "4 seeds per method" in pooled
+    # A sweep point (a method directory of seed blocks) stands for its blocks.
+    point = tmp_path / "point"
+    make_run(point / "seeds-0-1", scores[:2], seed=0, seeds=2)
+    make_run(point / "seeds-2-3", scores[2:], seed=2)
+    (point / "seeds-4-5").mkdir()  # a block not yet started: no metrics, left out
+    assert run_plot([point, "--out", tmp_path / "point-plots"], capsys)[0] == 0
+    assert (tmp_path / "point-plots" / "table.md").read_text() == pooled
+
+
+def test_pooled_runs_holding_the_same_global_seed_exit_2(tmp_path, capsys):
+    first = make_run(tmp_path / "first", noisy(0.4, 2), seed=0)
+    second = make_run(tmp_path / "second", noisy(0.4, 2), seed=1)  # global seeds 1, 2
+    err = exit_2([first, second, "--out", tmp_path], capsys)
+    assert str(first) in err and str(second) in err and "global seed 1" in err
+
+
+def test_different_season_counts_warn_and_use_the_common_prefix(tmp_path, capsys):
+    longer = make_run(tmp_path / "longer", noisy(0.4, 2, seasons=4))
+    shorter = make_run(tmp_path / "shorter", noisy(0.4, 2, seasons=2), seed=2)
+    other = make_run(tmp_path / "other", noisy(0.4, 2, seasons=3), algo="sac")
+    code, _, err = run_plot([longer, shorter, other, "--out", tmp_path / "plots"], capsys)
+    assert code == 0
+    assert f"{longer}: 4" in err and f"{shorter}: 2" in err and f"{other}: 3" in err
+    assert "using the first 2 seasons" in err
+    rows = table_rows((tmp_path / "plots" / "table.md").read_text())[1:]
+    assert [row[2:4] for row in rows] == [["4", "2"], ["2", "2"]]  # ipg pooled, sac
+
+
+def test_labels_name_methods_in_first_appearance_order(tmp_path, capsys):
+    a = make_run(tmp_path / "a", noisy(0.4, 2), algo="sac")
+    b = make_run(tmp_path / "b", noisy(0.4, 2))
+    c = make_run(tmp_path / "c", noisy(0.4, 2), seed=2, algo="sac")  # pools with a
+    args = [a, b, c, "--out", tmp_path / "plots", "--labels", "SAC,IPG", "--last", "1"]
+    assert run_plot(args, capsys)[0] == 0
+    table = (tmp_path / "plots" / "table.md").read_text()
+    assert [row[:3] for row in table_rows(table)[1:]] == [
+        ["SAC", "jaxvis/ImageReach-v0", "4"],
+        ["IPG", "jaxvis/ImageReach-v0", "2"],
+    ]
+    assert "last 1 seasons" in table
+    err = exit_2([a, b, c, "--out", tmp_path, "--labels", "A,B,C"], capsys)
+    assert "--labels has 3 labels for 2 methods" in err
+
+
+def test_the_bootstrap_is_named_from_ten_seeds_on(tmp_path, capsys):
+    many = make_run(tmp_path / "many", noisy(0.4, stats.T_BELOW_SEEDS))
+    assert run_plot([many, "--out", tmp_path / "plots"], capsys)[0] == 0
+    table = (tmp_path / "plots" / "table.md").read_text()
+    assert "95 % bootstrap-t CI across seeds" in table.splitlines()[2]
+    assert table_rows(table)[1][-1] == "bootstrap"
+
+
+def test_metric_chooses_the_training_panel_and_chance_runs_are_lines(two_methods, tmp_path, capsys):
+    chance = make_run(tmp_path / "chance", noisy(0.1, 2), algo="sac")
+    args = [*two_methods, "--out", tmp_path / "plots", "--metric", "season_score"]
+    assert run_plot([*args, "--chance", chance], capsys)[0] == 0
+    assert (tmp_path / "plots" / "curves.png").read_bytes()[:8] == PNG_MAGIC
+    rows = table_rows((tmp_path / "plots" / "table.md").read_text())[1:]
+    assert [row[0] for row in rows] == ["ipg", "ipg+luong-1"]  # the chance run is no method
+    err = exit_2([*two_methods, "--out", tmp_path, "--metric", "no_such_column"], capsys)
+    assert "no_such_column" in err
+
+
+def test_a_random_run_is_a_chance_line_and_a_table_row(two_methods, tmp_path, capsys):
+    chance = make_run(tmp_path / "random", noisy(0.1, 2), algo="random")
+    assert run_plot([*two_methods, chance, "--out", tmp_path / "plots"], capsys)[0] == 0
+    rows = table_rows((tmp_path / "plots" / "table.md").read_text())[1:]
+    assert [row[0] for row in rows] == ["ipg", "ipg+luong-1", "random"]
+    assert plot.read_run(chance, plot.COLUMNS).config.algo in plot.CHANCE_ALGOS
+
+
+def test_chance_level_season_band_and_default_label():
+    curves = {"val_score": np.array([[0.2, np.nan, 0.4], [0.4, 0.6, np.nan]])}
+    method = plot.Method("random", None, [0, 1], curves)
+    assert plot.chance_level(method, "val_score") == pytest.approx(0.4)
+    mean, low, high = plot.season_band(curves["val_score"], reps=10)
+    np.testing.assert_allclose(mean, [0.3, 0.6, 0.4])
+    expected = stats.mean_interval([0.2, 0.4])
+    np.testing.assert_allclose([low[0], high[0]], [expected.low, expected.high])
+    assert np.isnan(low[1:]).all() and np.isnan(high[1:]).all()  # one seed: no band
+    for algo in plot.CHANCE_ALGOS:
+        assert plot.default_label(types.SimpleNamespace(algo=algo)) == algo
+
+
+CLAIMS = """\
+metric: train_cumulative
+secondary: val_last2
+claims:
+  - {claim: "ipg beats ppo", env: reach, better: ipg, worse: ppo, source: "Fig. 4"}
+  - {claim: "ppo beats ipg", env: jaxvis/ImageReach-v0, better: ppo, worse: ipg, source: "-"}
+  - {claim: "sac beats ppo", env: reach, better: [sac, SAC], worse: ppo, source: "Fig. 4"}
+  - {claim: "her beats ipg", env: reach, better: ipg+her future, worse: ipg, source: "Fig. 8"}
+  - {claim: "ipg beats ppo on Kuka", env: kuka, better: ipg, worse: ppo, source: "Fig. 4"}
+  - {claim: "ipg or sac beats ppo", env: reach, better: [ipg, sac], worse: ppo, source: "-"}
+"""
+
+
+@pytest.fixture(scope="module")
+def claims_runs(tmp_path_factory) -> list[Path]:
+    """ipg far above ppo; sac with exactly ppo's scores."""
+    root = tmp_path_factory.mktemp("claims")
+    low = noisy(0.2, 4, seed=5)
+    return [
+        make_run(root / "ipg", noisy(0.8, 4, seed=4)),
+        make_run(root / "ppo", low, algo="ppo"),
+        make_run(root / "sac", low, algo="sac"),
+    ]
+
+
+def test_claims_give_each_verdict(claims_runs, tmp_path, capsys):
+    path = tmp_path / "claims.yaml"
+    path.write_text(CLAIMS)
     out = tmp_path / "plots"
-    args = [*map(str, runs), "--out", str(out), "--labels", "A,B", "--last", "1", "--reps", "20"]
-    assert plot.main(args) == 0
-    table = (out / "table.md").read_text()
-    assert "| A |" in table and "| B |" in table and "last 1 seasons" in table
+    code, printed, _ = run_plot([*claims_runs, "--out", out, "--claims", path], capsys)
+    assert code == 0
+    text = (out / "claims.md").read_text()
+    assert text in printed and "over the 3 claims with data" in text
+    rows = {row[0]: row for row in table_rows(text)[1:]}
+    assert rows["ipg beats ppo"][8] == "supported"
+    assert rows["ppo beats ipg"][8] == "contradicted"
+    sac = rows["sac beats ppo"]
+    difference, low, high = numbers([sac[4]])
+    assert difference == 0.0 and sac[8] == f"not resolved (better - worse < {high:.3f} at 95 %)"
+    assert rows["her beats ipg"][2] == "(no run)" and rows["her beats ipg"][8] == "no data"
+    assert rows["ipg beats ppo on Kuka"][8] == "no data"
+    assert rows["ipg or sac beats ppo"][8].startswith("ambiguous: ipg, sac all match")
+    supported = rows["ipg beats ppo"]
+    assert supported[2:4] == ["ipg (n=4)", "ppo (n=4)"]
+    assert numbers([supported[5]])[0] == 1.0  # every ipg seed beats every ppo seed
+    assert 0.0 < float(supported[6]) < 0.2 and float(supported[7]) < 0.05  # MDD, Holm p
+    assert numbers([supported[9]])[0] == pytest.approx(0.9 * numbers([supported[4]])[0], 0.05)
 
 
-def test_read_curves_fills_missing_cells_with_nan(tmp_path):
+def test_claims_need_two_seeds_a_side(claims_runs, tmp_path, capsys):
+    one = make_run(tmp_path / "one", noisy(0.9, 1), algo="sac")
+    path = tmp_path / "claims.yaml"
+    path.write_text(CLAIMS)
+    args = [claims_runs[0], claims_runs[1], one, "--out", tmp_path, "--claims", path]
+    assert run_plot(args, capsys)[0] == 0
+    rows = {row[0]: row for row in table_rows((tmp_path / "claims.md").read_text())[1:]}
+    assert rows["sac beats ppo"][2] == "sac (n=1)" and rows["sac beats ppo"][8] == "no data"
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("claims: []\n", "the key 'metric' is missing"),
+        ("metric: val_best\nclaims: [{}]\n", "unknown metric 'val_best'"),
+        ("metric: train_cumulative\nsecondary: val_last0\nclaims: [{}]\n", "'val_last0'"),
+        ("metric: train_cumulative\nclaims: []\n", "'claims' must be a non-empty list"),
+        (CLAIMS.replace(', source: "Fig. 8"', ""), "claims[3] lacks the key 'source'"),
+        (CLAIMS.replace("better: ipg,", "better: ipg, extra: 1,"), "unknown keys ['extra']"),
+        (CLAIMS.replace('worse: ipg, source: "-"', 'worse: 3, source: "-"'), "claims[1].worse"),
+        ("metric: [unclosed\n", "--claims"),
+    ],
+)
+def test_bad_claims_files_exit_2(two_methods, tmp_path, capsys, text, message):
+    path = tmp_path / "claims.yaml"
+    path.write_text(text)
+    err = exit_2([*two_methods, "--out", tmp_path, "--claims", path], capsys)
+    assert message in err and str(path) in err
+
+
+def test_read_run_numbers_seeds_globally_and_fills_missing_cells_with_nan(two_methods, tmp_path):
     # Seed 1 stopped after season 0; seed 0's season 1 was repeated on resume (last row wins).
+    make_run(tmp_path, noisy(0.5, 2), seed=5)
     header = "seed,season,season_score,mean_season_score,val_score"
     rows = [header, "0,0,1,1,0.5", "1,0,0,0,0.25", "0,1,0,0.5,0.1", "0,1,1,1,0.75"]
     (tmp_path / "metrics.csv").write_text("\n".join(rows) + "\n")
-    curves = plot.read_curves(tmp_path)
-    np.testing.assert_array_equal(curves["val_score"], [[0.5, 0.75], [0.25, np.nan]])
-    np.testing.assert_array_equal(curves["mean_season_score"], [[1, 1], [0, np.nan]])
+    run = plot.read_run(tmp_path, ("val_score", "mean_season_score"))
+    assert run.seeds == [5, 6]
+    np.testing.assert_array_equal(run.curves["val_score"], [[0.5, 0.75], [0.25, np.nan]])
+    np.testing.assert_array_equal(run.curves["mean_season_score"], [[1, 1], [0, np.nan]])
 
 
 @pytest.mark.parametrize("broken", ["no config.json", "header-only metrics.csv"])
-def test_a_broken_run_directory_exits_2(runs, tmp_path, capsys, broken):
+def test_a_broken_run_directory_exits_2(two_methods, tmp_path, capsys, broken):
     bare = tmp_path / "bare"
     bare.mkdir()
+    source = two_methods[0]
     if broken == "no config.json":
-        shutil.copy(runs[0] / "metrics.csv", bare)
+        (bare / "metrics.csv").write_text((source / "metrics.csv").read_text())
     else:
-        shutil.copy(runs[0] / "config.json", bare)
-        header = (runs[0] / "metrics.csv").read_text().splitlines()[0]
-        (bare / "metrics.csv").write_text(header + "\n")
-    with pytest.raises(SystemExit) as exit_info:
-        plot.main([str(bare), "--out", str(tmp_path)])
-    assert exit_info.value.code == 2
-    assert "plot.py: error:" in capsys.readouterr().err
+        (bare / "config.json").write_text((source / "config.json").read_text())
+        (bare / "metrics.csv").write_text(HEADER + "\n")
+    exit_2([bare, "--out", tmp_path], capsys)
 
 
 @pytest.mark.parametrize(
     ("extra", "message"),
     [(["--labels", "only-one"], "--labels has 1 labels"), (["--last", "0"], "--last=0")],
 )
-def test_bad_options_exit_2(runs, tmp_path, capsys, extra, message):
-    with pytest.raises(SystemExit) as exit_info:
-        plot.main([*map(str, runs), "--out", str(tmp_path), *extra])
-    assert exit_info.value.code == 2
-    assert f"plot.py: error: {message}" in capsys.readouterr().err
+def test_bad_options_exit_2(two_methods, tmp_path, capsys, extra, message):
+    err = exit_2([*two_methods, "--out", tmp_path, *extra], capsys)
+    assert f"plot.py: error: {message}" in err
 
 
 def test_the_script_refuses_a_non_run_directory(tmp_path):
@@ -120,6 +345,9 @@ def test_the_committed_kuka_results_are_run_directories():
     dirs = sorted((ROOT / "docs" / "runs").glob("kuka_*/*"))
     assert len(dirs) == 7
     for run_dir in dirs:
-        curves = plot.read_curves(run_dir)
-        assert curves["val_score"].shape == (3, 3), run_dir
-        assert plot.read_config(run_dir).env == "jaxvis/KukaDiverseObject-v0"
+        run = plot.read_run(run_dir, plot.COLUMNS)
+        assert run.curves["val_score"].shape == (3, 3), run_dir
+        assert run.seeds == [0, 1, 2] and run.config.env == "jaxvis/KukaDiverseObject-v0"
+    for name in ("curves.png", "final.png", "table.md", "claims.md"):
+        for results in ("kuka_algorithms", "kuka_her"):
+            assert (ROOT / "docs" / "results" / results / name).is_file()
