@@ -19,7 +19,7 @@ import yaml
 
 import jaxvis.training.sweep as sweep_module
 from jaxvis.checkpoint import MANIFEST
-from jaxvis.training.config import read_config, write_config
+from jaxvis.training.config import method_key, read_config, write_config
 from jaxvis.training.sweep import (
     CLAIMS_FILENAME,
     SweepBook,
@@ -86,6 +86,11 @@ def test_the_paper_grids_have_the_papers_points():
         for p in by_file["stacking"].points
     }
     assert stacks == {(1, False), (7, False), (7, True)}
+
+
+def test_the_shipped_files_list_26_distinct_configurations_in_32_points():
+    keys = [method_key(p.config) for path in CONFIGS for p in load_sweep(path).points]
+    assert (len(keys), len(set(keys))) == (32, 26)  # the store runs each of the 26 once
 
 
 def test_grid_crosses_points_in_order_and_later_layers_win():
