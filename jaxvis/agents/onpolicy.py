@@ -37,6 +37,7 @@ torso run once: about half the compute per minibatch (``benchmarks/training_vs_e
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
@@ -493,3 +494,37 @@ def finish_season(state: Any, metrics: Metrics) -> tuple[Any, Metrics]:
     count = jnp.sum(ran)
     means = jax.tree.map(lambda m: jnp.sum(jnp.where(ran > 0, m, 0.0)) / count, metrics)
     return state.replace(step=state.step + 1), {**means, "update/epochs": count}
+
+
+@dataclasses.dataclass(frozen=True)
+class OnPolicyMethods:
+    """What PPO's and IPG's agents share: the fields of :func:`onpolicy_parts` (``config`` is
+    the agent's ``PPOConfig`` / ``IPGConfig``) and the ``act``, ``finish`` and early-stopping
+    methods."""
+
+    config: Any
+    networks: Networks
+    actor_optimizer: optax.GradientTransformation
+    baseline_optimizer: optax.GradientTransformation
+    obs_shape: tuple[int, ...]
+    action_dim: int
+
+    def act(
+        self, state: Any, obs: jax.Array, key: PRNGKey, deterministic: bool = False
+    ) -> tuple[jax.Array, dict[str, jax.Array]]:
+        """Env actions ``[B, A]`` for uint8 ``obs [B, ...]`` (:func:`clipped_gaussian_act`)."""
+        chex.assert_rank(obs, 1 + len(self.obs_shape))
+        return clipped_gaussian_act(
+            self.networks, state.params, obs, key, deterministic, self.config.likelihood
+        )
+
+    def finish(self, state: Any, metrics: Metrics) -> tuple[Any, Metrics]:
+        return finish_season(state, metrics)
+
+    @property
+    def stops_early(self) -> bool:
+        return self.config.target_kl is not None
+
+    def stop_epochs(self, metrics: Metrics) -> jax.Array:
+        """After an epoch whose mean approx KL exceeds ``config.target_kl``."""
+        return kl_exceeded(self.config.target_kl, metrics)

@@ -49,14 +49,12 @@ from flax import struct
 from jaxvis.agents.base import gradient_step, polyak_update, scan_epochs
 from jaxvis.agents.ipg.config import IPGConfig
 from jaxvis.agents.onpolicy import (
+    OnPolicyMethods,
     SeasonBatch,
     check_rollout,
-    clipped_gaussian_act,
     clipped_mean,
-    finish_season,
     flatten_season,
     init_params,
-    kl_exceeded,
     make_season_batch,
     minibatch_step,
     onpolicy_parts,
@@ -193,7 +191,7 @@ def ipg_critic_loss(
 
 
 @dataclass(frozen=True)
-class IPGAgent:
+class IPGAgent(OnPolicyMethods):
     """Static bundle (config, networks, optimisers, example shapes) of pure functions.
 
     Build it with :func:`make_ipg`; satisfies ``jaxvis.agents.base.Agent`` with
@@ -206,12 +204,7 @@ class IPGAgent:
         "baseline/loss", "critic/loss", "update/epochs",
     )  # fmt: skip
     config: IPGConfig
-    networks: Networks
-    actor_optimizer: optax.GradientTransformation
-    baseline_optimizer: optax.GradientTransformation
     critic_optimizer: optax.GradientTransformation
-    obs_shape: tuple[int, ...]
-    action_dim: int
 
     def init(self, key: PRNGKey) -> IPGState:
         """Fresh params, the target as an exact copy, and one Adam state per loss."""
@@ -223,15 +216,6 @@ class IPGAgent:
             baseline_opt_state=self.baseline_optimizer.init(params),
             critic_opt_state=self.critic_optimizer.init(params),
             step=jnp.zeros((), jnp.int32),
-        )
-
-    def act(
-        self, state: IPGState, obs: jax.Array, key: PRNGKey, deterministic: bool = False
-    ) -> tuple[jax.Array, dict[str, jax.Array]]:
-        """Env actions ``[B, A]`` for uint8 ``obs [B, ...]`` (``onpolicy.clipped_gaussian_act``)."""
-        chex.assert_rank(obs, 1 + len(self.obs_shape))
-        return clipped_gaussian_act(
-            self.networks, state.params, obs, key, deterministic, self.config.likelihood
         )
 
     def update(self, state: IPGState, batch: IPGBatch, key: PRNGKey) -> tuple[IPGState, Metrics]:
@@ -264,17 +248,6 @@ class IPGAgent:
         state, metrics = scan_minibatches(step, state, season, key, cfg.num_minibatches, unroll)
         state, critic_loss = self._critic_step(state, replay)
         return state, {**metrics, "critic/loss": critic_loss}
-
-    def finish(self, state: IPGState, metrics: Metrics) -> tuple[IPGState, Metrics]:
-        return finish_season(state, metrics)
-
-    @property
-    def stops_early(self) -> bool:
-        return self.config.target_kl is not None
-
-    def stop_epochs(self, metrics: Metrics) -> jax.Array:
-        """After an epoch whose mean approx KL exceeds ``config.target_kl``."""
-        return kl_exceeded(self.config.target_kl, metrics)
 
     def _season_batch(self, params: Params, rollout: Transition) -> tuple[SeasonBatch, jax.Array]:
         """Shared GAE; with the control variate the signal is ``A - A_w`` before normalising

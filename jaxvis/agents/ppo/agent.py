@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from functools import partial
 from typing import ClassVar
 
-import chex
 import gymnasium
 import jax
 import jax.numpy as jnp
@@ -24,12 +23,10 @@ from flax import struct
 
 from jaxvis.agents.base import scan_epochs
 from jaxvis.agents.onpolicy import (
+    OnPolicyMethods,
     SeasonBatch,
     check_rollout,
-    clipped_gaussian_act,
-    finish_season,
     init_params,
-    kl_exceeded,
     make_season_batch,
     minibatch_step,
     onpolicy_parts,
@@ -80,7 +77,7 @@ def ppo_actor_loss(
 
 
 @dataclass(frozen=True)
-class PPOAgent:
+class PPOAgent(OnPolicyMethods):
     """Static bundle (config, networks, optimisers, example shapes) of pure functions.
 
     Build it with :func:`make_ppo`; satisfies ``jaxvis.agents.base.Agent`` with
@@ -93,11 +90,6 @@ class PPOAgent:
         "baseline/loss", "update/epochs",
     )  # fmt: skip
     config: PPOConfig
-    networks: Networks
-    actor_optimizer: optax.GradientTransformation
-    baseline_optimizer: optax.GradientTransformation
-    obs_shape: tuple[int, ...]
-    action_dim: int
 
     def init(self, key: PRNGKey) -> PPOState:
         """Fresh params (shared torso) and one Adam state per loss."""
@@ -107,15 +99,6 @@ class PPOAgent:
             actor_opt_state=self.actor_optimizer.init(params),
             baseline_opt_state=self.baseline_optimizer.init(params),
             step=jnp.zeros((), jnp.int32),
-        )
-
-    def act(
-        self, state: PPOState, obs: jax.Array, key: PRNGKey, deterministic: bool = False
-    ) -> tuple[jax.Array, dict[str, jax.Array]]:
-        """Env actions ``[B, A]`` for uint8 ``obs [B, ...]`` (``onpolicy.clipped_gaussian_act``)."""
-        chex.assert_rank(obs, 1 + len(self.obs_shape))
-        return clipped_gaussian_act(
-            self.networks, state.params, obs, key, deterministic, self.config.likelihood
         )
 
     def update(
@@ -151,17 +134,6 @@ class PPOAgent:
         return scan_minibatches(
             self._minibatch_step, state, batch, key, self.config.num_minibatches, unroll
         )
-
-    def finish(self, state: PPOState, metrics: Metrics) -> tuple[PPOState, Metrics]:
-        return finish_season(state, metrics)
-
-    @property
-    def stops_early(self) -> bool:
-        return self.config.target_kl is not None
-
-    def stop_epochs(self, metrics: Metrics) -> jax.Array:
-        """After an epoch whose mean approx KL exceeds ``config.target_kl``."""
-        return kl_exceeded(self.config.target_kl, metrics)
 
     def _minibatch_step(self, state: PPOState, batch: SeasonBatch) -> tuple[PPOState, Metrics]:
         """One actor step, then one baseline step (the original's order), or the joint step
