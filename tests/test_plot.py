@@ -343,7 +343,7 @@ def test_the_script_refuses_a_non_run_directory(tmp_path):
 def test_the_committed_kuka_results_are_run_directories():
     """The README's reduced-protocol table is plot.py's output on these directories."""
     dirs = sorted((ROOT / "docs" / "runs").glob("kuka_*/*"))
-    assert len(dirs) == 7
+    assert len(dirs) == 8  # 5 + 2 methods and the random baseline (kuka_chance)
     for run_dir in dirs:
         run = plot.read_run(run_dir, plot.COLUMNS)
         assert run.curves["val_score"].shape == (3, 3), run_dir

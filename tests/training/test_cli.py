@@ -126,7 +126,7 @@ def test_help_names_every_choice(capsys):
     assert info.value.code == 0
     text = " ".join(capsys.readouterr().out.split())
     for choice in (
-        "{sac,ppo,ipg}",
+        "{sac,ppo,ipg,random,zero}",
         "{none,future,final,success,future-F,final-F,success-F}",  # replay.her.HER_NAMES
         "{none,luong,bahdanau}",
         "{0,1,2,3}",

@@ -88,8 +88,9 @@ def test_the_paper_grids_have_the_papers_points():
     assert stacks == {(1, False), (7, False), (7, True)}
 
 
-def test_the_shipped_files_list_26_distinct_configurations_in_32_points():
-    keys = [method_key(p.config) for path in CONFIGS for p in load_sweep(path).points]
+def test_the_paper_files_list_26_distinct_configurations_in_32_points():
+    paper = [path for path in CONFIGS if path.stem != "chance"]
+    keys = [method_key(p.config) for path in paper for p in load_sweep(path).points]
     assert (len(keys), len(set(keys))) == (32, 26)  # the store runs each of the 26 once
 
 
