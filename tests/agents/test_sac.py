@@ -495,11 +495,13 @@ def test_learns_image_reach_with_a_progress_reward():
     assert rate >= SHAPED_THRESHOLD
 
 
-@pytest.mark.slow
+@pytest.mark.long
 @pytest.mark.learning
 def test_learns_sparse_image_reach_with_a_wider_target():
-    """Budget per seed: 16000 env steps (8 envs), 7872 updates of batch 64, about 45 s on 2
-    cores; 3 training seeds, whose mean success must reach the threshold.
+    """Budget per seed: 16000 env steps (8 envs), 7872 updates of batch 64, about 80 s on 2
+    cores; 3 training seeds, whose mean success must reach the threshold. Marked ``long``
+    (``pytest -m long``; 242 s of the suite's 19 min): ``test_learns_image_reach_with_a_
+    progress_reward`` is the SAC learning test CI runs.
 
     Sparse reward, trained with ``success_radius=0.2`` and scored on the default task (0.1).
     At the default radius SAC does not learn in this budget: random play earns the reward on

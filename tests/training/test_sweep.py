@@ -340,19 +340,27 @@ def test_a_signal_in_a_runs_last_season_still_stops_the_sweep(tmp_path, monkeypa
     assert statuses(tmp_path / "out") == {"ppo": "finished", "ipg": "pending"}
 
 
-def test_cli_errors_give_exit_2(tmp_path):
+def test_cli_errors_give_exit_2(tmp_path, capsys):
+    spec = importlib.util.spec_from_file_location("sweep_script", SWEEP_SCRIPT)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+
+    def error_of(*argv) -> str:  # in-process: the script's main, as its __main__ calls it
+        try:
+            code = script.main([str(a) for a in argv])
+        except SystemExit as exit_info:  # argparse's own errors
+            code = exit_info.code
+        assert code == 2
+        return capsys.readouterr().err
+
     bad = tmp_path / "bad.yaml"
     bad.write_text("base: {algorithm: ppo}\n")
-    result = sweep(bad, tmp_path / "out", timeout=120)
-    assert result.returncode == 2 and "unknown options ['algorithm']" in result.stderr
-    result = sweep(tmp_path / "missing.yaml", tmp_path / "out", timeout=120)
-    assert result.returncode == 2 and "could not be read" in result.stderr
+    out = ("--out", tmp_path / "out")
+    assert "unknown options ['algorithm']" in error_of(bad, *out)
+    assert "could not be read" in error_of(tmp_path / "missing.yaml", *out)
     good = CONFIGS[0]
-    result = sweep(good, tmp_path / "out", "--only", "nope", timeout=120)
-    assert result.returncode == 2 and "no such points" in result.stderr
-    result = sweep(good, tmp_path / "out", "--seeds", "0", timeout=120)
-    assert result.returncode == 2 and "seeds=0" in result.stderr
-    result = sweep(good, tmp_path / "out", "--seed-block", "0", timeout=120)
-    assert result.returncode == 2 and "seed_block=0" in result.stderr
-    result = sweep(good, tmp_path / "out", "--max-hours", "-1", timeout=120)
-    assert result.returncode == 2 and "--max-hours -1.0" in result.stderr
+    assert "no such points" in error_of(good, *out, "--only", "nope")
+    assert "seeds=0" in error_of(good, *out, "--seeds", "0")
+    assert "seed_block=0" in error_of(good, *out, "--seed-block", "0")
+    assert "--max-hours -1.0" in error_of(good, *out, "--max-hours", "-1")
+    assert "invalid int value" in error_of(good, *out, "--seeds", "x")
