@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import argparse
 import platform
-import time
 
 import gymnasium
 import jax
 import numpy as np
+from update_throughput import timed
 
 from jaxvis.training.build import build_run
 from jaxvis.training.config import build_run_config
@@ -34,17 +34,6 @@ def random_rows(rng: np.random.Generator, steps: int, envs: int) -> Transition:
     return Transition(obs, rng.uniform(-1, 1, (steps, envs, 3)).astype(np.float32),
                       (rng.random((steps, envs)) < 0.4).astype(np.float32) * ends, nxt,
                       ends, np.zeros((steps, envs), bool))  # fmt: skip
-
-
-def timed(fn, reps: int) -> float:
-    """Median seconds of ``fn()`` (blocking on its result) over ``reps`` calls after one warm-up."""
-    jax.block_until_ready(fn())
-    times = []
-    for _ in range(reps):
-        start = time.perf_counter()
-        jax.block_until_ready(fn())
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
 
 
 def main() -> None:
