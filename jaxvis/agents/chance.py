@@ -4,9 +4,11 @@ through the same harness, metrics and validation as the agents (docs/protocol.md
 - ``random``: each action uniform in the action box, ``a ~ U[low, high]``, drawn from the
   collection's per-env, per-step key. Validation calls ``act(..., deterministic=True)`` with
   one fixed key, so there the action is drawn from a key folded from the seed's key and a
-  hash of the observation: a *uniformly random function of the observation*, which on the
-  image envs (whose frames practically never repeat) plays like fresh uniform actions and is
-  still reproducible.
+  hash of the observation: a *uniformly random function of the observation*, reproducible,
+  and a deterministic policy like the ones validation scores. Where frames never repeat
+  (Kuka's arm descends every step) it plays like fresh uniform actions; where they do it
+  repeats its action: on ImageReach a dot pushed against a wall stays there, and validation
+  succeeds in 0.063 [0.043, 0.083] of 1000 episodes against uniform play's 0.095.
 - ``zero``: the zero action (clipped into the box), every step.
 
 Neither learns: :class:`ChanceLearner` collects whole seasons and never updates.

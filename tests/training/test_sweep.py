@@ -19,7 +19,7 @@ import yaml
 
 import jaxvis.training.sweep as sweep_module
 from jaxvis.checkpoint import MANIFEST
-from jaxvis.training.config import method_key, read_config, write_config
+from jaxvis.training.config import CHANCE_ALGOS, method_key, read_config, write_config
 from jaxvis.training.sweep import (
     CLAIMS_FILENAME,
     SweepBook,
@@ -58,14 +58,16 @@ TINY = {
 
 
 def test_every_shipped_config_loads_and_expands():
-    assert len(CONFIGS) == 5
+    assert len(CONFIGS) == 6  # the paper's 5 and the chance levels
     for path in CONFIGS:
         sweep = load_sweep(path)
         assert sweep.points, path
         assert len({p.name for p in sweep.points}) == len(sweep.points)
         for point in sweep.points:
-            # At least 5 seeds, as the paper (docs/protocol.md §17).
-            assert point.config.seeds >= 5, (path, point.name)
+            # The paper's points: at least 5 seeds, as the paper (docs/protocol.md §17); a
+            # chance level is a fixed policy, whose 1000 episodes need no more seeds.
+            chance = point.config.algo in CHANCE_ALGOS
+            assert point.config.seeds >= (2 if chance else 5), (path, point.name)
 
 
 def test_the_paper_grids_have_the_papers_points():
@@ -293,12 +295,14 @@ def interrupt_after_first_season(command: list[str], run_dir: Path, signum: int)
     the finished process and its output."""
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     first_season = run_dir / "checkpoints" / "1"
-    deadline = time.time() + 300
+    # Generous: with other work on the 2 cores a local Ray and the run's first season have
+    # taken over 300 s (alone: about 20 s).
+    deadline = time.time() + 900
     while not first_season.is_dir() and time.time() < deadline and process.poll() is None:
         time.sleep(0.1)
     assert first_season.is_dir(), process.communicate()[0]
     os.kill(process.pid, signum)
-    output, _ = process.communicate(timeout=300)
+    output, _ = process.communicate(timeout=900)
     return process, output
 
 
