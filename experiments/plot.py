@@ -323,12 +323,7 @@ def summarize(scores: np.ndarray, reps: int) -> Summary:
 def season_band(values: np.ndarray, reps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``[seeds, seasons]`` -> ``(mean, low, high)``, each ``[seasons]``: the mean over the
     seeds with a score that season and its rule's interval (NaN without one / two seeds)."""
-    band = np.full((3, values.shape[1]), np.nan)
-    for season, column in enumerate(values.T):
-        finite = column[np.isfinite(column)]
-        if finite.size:
-            band[:, season] = [finite.mean(), *interval(finite, reps)[:2]]
-    return band[0], band[1], band[2]
+    return stats.season_band(values, reps, CONFIDENCE, rule="mean_interval")
 
 
 def chance_level(method: Method, column: str) -> float:

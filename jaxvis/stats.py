@@ -300,8 +300,11 @@ def season_band(
     reps: int = 2000,
     confidence: float = 0.95,
     seed: int = 0,
+    rule: str = "percentile",
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-season mean across seeds with a percentile-bootstrap band (learning curves).
+    """Per-season mean across seeds with a band (learning curves): the percentile bootstrap
+    (``rule='percentile'``) or :func:`mean_interval`'s rule (``rule='mean_interval'``, NaN
+    bounds for a season with one finite seed).
 
     A NaN (a season in which a seed finished no episode) is left out of that season only, so
     the season uses its finite seeds; a season with no finite seed gives NaN in all outputs.
@@ -311,21 +314,29 @@ def season_band(
         reps: bootstrap replicates per season.
         confidence: band coverage in (0, 1).
         seed: seeds ``np.random.default_rng``; every season uses the same seed.
+        rule: ``'percentile'`` or ``'mean_interval'``.
 
     Returns:
         ``(mean, low, high)``, each ``[seasons]``.
 
     Raises:
-        ValueError: ``values`` empty or not 2-D, ``reps < 1`` or ``confidence`` outside (0, 1).
+        ValueError: ``values`` empty or not 2-D, ``reps < 1``, ``confidence`` outside (0, 1)
+            or another ``rule``.
     """
     matrix = _nonempty("values", values, ndim=2)
     _check_bootstrap(reps, confidence)
+    if rule not in ("percentile", "mean_interval"):
+        raise ValueError(f"rule={rule!r} is not allowed; allowed: 'percentile', 'mean_interval'")
     band = np.full((3, matrix.shape[1]), np.nan)
     for season, column in enumerate(matrix.T):
         finite = column[np.isfinite(column)]
         if finite.size:
             band[0, season] = finite.mean()
-            band[1:, season] = bootstrap_ci(finite, np.mean, reps, confidence, seed)
+            band[1:, season] = (
+                bootstrap_ci(finite, np.mean, reps, confidence, seed)
+                if rule == "percentile"
+                else mean_interval(finite, confidence, reps, seed)[:2]
+            )
     return band[0], band[1], band[2]
 
 

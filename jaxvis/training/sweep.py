@@ -365,12 +365,12 @@ CLAIMS_FILENAME = "jaxvis-cpu-claims.json"
 
 
 @contextlib.contextmanager
-def claimed_cpus(count: int, claims_dir: Path | None = None) -> Iterator[list[int] | None]:
+def claimed_cpus(count: int) -> Iterator[list[int] | None]:
     """Claims ``count`` of this node's allowed CPUs for the calling process, so points that
     share a node (Ray tasks) do not share cores; yields their ids, or None (no pinning) when
-    fewer are free. Claims live in ``claims_dir/jaxvis-cpu-claims.json`` (default: the
-    system's temporary directory), guarded by ``flock``; the claims of dead processes lapse."""
-    path = Path(claims_dir or os.environ.get("TMPDIR", "/tmp")) / CLAIMS_FILENAME
+    fewer are free. Claims live in ``jaxvis-cpu-claims.json`` in the system's temporary
+    directory, guarded by ``flock``; the claims of dead processes lapse."""
+    path = Path(os.environ.get("TMPDIR", "/tmp")) / CLAIMS_FILENAME
     me = os.getpid()
 
     def update(change: Callable[[dict[str, int]], Any]) -> Any:
@@ -404,11 +404,11 @@ def claimed_cpus(count: int, claims_dir: Path | None = None) -> Iterator[list[in
 
 def _alive(pid: int) -> bool:
     try:
-        os.kill(pid, 0)
+        os.kill(pid, 0)  # PermissionError: alive, another user's
     except ProcessLookupError:
         return False
     except PermissionError:
-        return True
+        pass
     return True
 
 
