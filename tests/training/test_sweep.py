@@ -58,7 +58,8 @@ TINY = {
 
 
 def test_every_shipped_config_loads_and_expands():
-    assert len(CONFIGS) == 6  # the paper's 5 and the chance levels
+    # The paper's 5, the chance levels, the probe mechanism study and the Kuka headline.
+    assert len(CONFIGS) == 8
     for path in CONFIGS:
         sweep = load_sweep(path)
         assert sweep.points, path
@@ -90,8 +91,40 @@ def test_the_paper_grids_have_the_papers_points():
     assert stacks == {(1, False), (7, False), (7, True)}
 
 
+def test_the_studies_run_what_they_say():
+    by_file = {path.stem: load_sweep(path) for path in CONFIGS}
+    probe = {p.name: p.config for p in by_file["probe_mechanism"].points}
+    her = {name: (c.her, c.her_threshold, c.her_threshold_scale) for name, c in probe.items()}
+    assert her == {
+        "ipg": ("none", 0.3, "absolute"),
+        "ppo": ("none", 0.3, "absolute"),
+        "sac": ("none", 0.3, "absolute"),
+        "ipg-her-future": ("future", 0.6, "absolute"),
+        "ipg-her-final": ("final", 0.6, "absolute"),
+        "ipg-her-success": ("success", 0.6, "absolute"),
+        "ipg-her-future-F": ("future-F", 0.3, "absolute"),
+        "ipg-her-future-F-median": ("future-F", 0.3, "median"),
+    }
+    # Every IPG point shares the networks and optimiser; only HER differs.
+    ipg = {name: c for name, c in probe.items() if c.algo == "ipg"}
+    widths = {(c.agent.network.conv_filters, c.agent.learning_rate) for c in ipg.values()}
+    assert widths == {((8, 8, 8), 1e-3)}
+    assert all(c.env == "jaxvis/ImageReachGoal-v0" and c.seeds == 10 for c in probe.values())
+    headline = by_file["kuka_headline"].points
+    assert [(p.config.algo, p.config.her) for p in headline] == [
+        ("ppo", "none"),
+        ("ipg", "none"),
+        ("ipg", "future"),
+    ]
+    shape = {
+        (c.seeds, c.seasons, c.season_steps, c.eval_episodes) for c in (p.config for p in headline)
+    }
+    assert shape == {(5, 20, 1024, 10)}
+
+
 def test_the_paper_files_list_26_distinct_configurations_in_32_points():
-    paper = [path for path in CONFIGS if path.stem != "chance"]
+    studies = ("chance", "probe_mechanism", "kuka_headline")
+    paper = [path for path in CONFIGS if path.stem not in studies]
     keys = [method_key(p.config) for path in paper for p in load_sweep(path).points]
     assert (len(keys), len(set(keys))) == (32, 26)  # the store runs each of the 26 once
 
