@@ -3,8 +3,8 @@
 # episodes per point, plus each season's 64 training steps per seed (the training-panel
 # chance line). Seasons are short so a --max-hours deadline can stop between them.
 name: chance
-description: random and zero baselines on Kuka (train and test objects), Racecar40, ImageReach
+description: random and zero baselines on Kuka (train and test objects), Racecar40, ImageReach variants
 base: {seeds: 2, envs_per_seed: 2, seasons: 4, season_steps: 64, eval_episodes: 125}
 grid:
-  env: [reach, reach-goal, racecar, kuka, kuka-test]
+  env: [reach, reach-goal, reach-goal-easy, racecar, kuka, kuka-test]
   algo: [random, zero]

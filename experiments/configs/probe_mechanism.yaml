@@ -1,16 +1,18 @@
 # The mechanism study on the probe task (docs/protocol.md §17): does HER help where its goal
-# means something? On ImageReachGoal the reset frame shows the dot on the target, so the
-# desired goal (the episode's first frame) is the goal image. 10 seeds a point in blocks of 5,
-# 100 seasons of 512 env steps (51 200 a seed), 20 validation episodes a season; the small
-# networks, gamma and step size of the probe learning tests (tests/agents/probe.py), the same
-# for every point. Pixel HER uses h = 0.6: between 16x16 frames 0 is the same image, 0.4-0.5 a
-# dot moved by 0.02 of the arena, >= 0.88 dots that no longer overlap (the paper's 0.3 was set
-# for 48x48 Kuka frames). The two future-F points use the paper's absolute h = 0.3 on the
-# torso's features and the scale-free threshold (her_threshold_scale=median).
+# means something? On ImageReachGoalEasy the reset frame shows the dot on the target, so the
+# desired goal (the episode's first frame) is the goal image, and the step is 0.3 (at the
+# default 0.15 IPG went from 0.10 to 0.19 training success in this budget:
+# docs/runs/probe_step015/). 10 seeds a point in blocks of 5, 100 seasons of 512 env steps
+# (51 200 a seed), 20 validation episodes a season; the small networks and gamma of the probe
+# learning tests (tests/agents/probe.py), the same for every point. Pixel HER uses h = 0.6:
+# between 16x16 frames 0 is the same image, 0.4-0.5 a dot moved by 0.02 of the arena, >= 0.88
+# dots that no longer overlap (the paper's 0.3 was set for 48x48 Kuka frames). The two
+# future-F points use the paper's absolute h = 0.3 on the torso's features and the scale-free
+# threshold (her_threshold_scale=median).
 name: probe-mechanism
-description: IPG, PPO, SAC and IPG+HER goal strategies on ImageReachGoal (probe mechanism study)
+description: IPG, PPO, SAC and IPG+HER goal strategies on ImageReachGoalEasy (probe mechanism study)
 base:
-  env: reach-goal
+  env: reach-goal-easy
   seeds: 10
   seed_block: 5
   envs_per_seed: 16

@@ -21,6 +21,12 @@ ENV_SPECS: dict[str, tuple[str, dict]] = {
     "jaxvis/ImageReachEasy-v0": ("jaxvis.envs.image_reach:ImageReachEnv", {"step_size": 0.3}),
     # The reset observation is the goal image, the desired goal HER takes (docs/protocol.md §10).
     "jaxvis/ImageReachGoal-v0": ("jaxvis.envs.image_reach:ImageReachEnv", {"goal_cue": True}),
+    # Both: the probe mechanism study's task, where 51 200 steps show learning (at step 0.15
+    # IPG moved from 0.10 to 0.19 training success in them).
+    "jaxvis/ImageReachGoalEasy-v0": (
+        "jaxvis.envs.image_reach:ImageReachEnv",
+        {"goal_cue": True, "step_size": 0.3},
+    ),
 }
 
 

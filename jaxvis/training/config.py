@@ -58,6 +58,7 @@ ENV_ALIASES = {
     "reach": "jaxvis/ImageReach-v0",
     "reach-easy": "jaxvis/ImageReachEasy-v0",
     "reach-goal": "jaxvis/ImageReachGoal-v0",
+    "reach-goal-easy": "jaxvis/ImageReachGoalEasy-v0",
 }
 # Marks a config.json as written by jaxvis (``--resume`` refuses anything else).
 CONFIG_FORMAT = "jaxvis.RunConfig/1"

@@ -30,6 +30,7 @@ def test_all_ids_registered_on_import():
         "jaxvis/ImageReach-v0",
         "jaxvis/ImageReachEasy-v0",
         "jaxvis/ImageReachGoal-v0",
+        "jaxvis/ImageReachGoalEasy-v0",
     }
     assert all(env_id in gym.registry for env_id in ENV_IDS)
 

@@ -109,7 +109,7 @@ def test_the_studies_run_what_they_say():
     ipg = {name: c for name, c in probe.items() if c.algo == "ipg"}
     widths = {(c.agent.network.conv_filters, c.agent.learning_rate) for c in ipg.values()}
     assert widths == {((8, 8, 8), 1e-3)}
-    assert all(c.env == "jaxvis/ImageReachGoal-v0" and c.seeds == 10 for c in probe.values())
+    assert all(c.env == "jaxvis/ImageReachGoalEasy-v0" and c.seeds == 10 for c in probe.values())
     headline = by_file["kuka_headline"].points
     assert [(p.config.algo, p.config.her) for p in headline] == [
         ("ppo", "none"),

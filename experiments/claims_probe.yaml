@@ -1,0 +1,45 @@
+# The paper's algorithm and HER claims (experiments/claims.yaml), asked on the probe task with
+# a goal image, ImageReachGoalEasy, where the desired goal HER pairs with every state is the goal
+# image (docs/protocol.md §10, §17): the mechanism study of experiments/configs/
+# probe_mechanism.yaml. Tested by
+#     python experiments/plot.py docs/runs/probe_mechanism/* --claims experiments/claims_probe.yaml
+# The paper made these claims on Kuka; here they ask whether the mechanism they credit works
+# on a task built for it.
+metric: train_cumulative  # the last season's cumulative training success (mean_season_score)
+secondary: val_last5      # the mean validation score of the last 5 seasons
+claims:
+  - claim: "IPG+HER (future) beats IPG on the probe"
+    env: jaxvis/ImageReachGoalEasy-v0
+    better: ipg+her future
+    worse: ipg
+    source: "Sec. IV-B, Fig. 4 (on Kuka)"
+  - claim: "IPG beats PPO on the probe"
+    env: jaxvis/ImageReachGoalEasy-v0
+    better: ipg
+    worse: ppo
+    source: "Sec. IV-B, Fig. 4 (on Kuka)"
+  - claim: "IPG beats SAC on the probe"
+    env: jaxvis/ImageReachGoalEasy-v0
+    better: ipg
+    worse: sac
+    source: "Sec. IV-B, Fig. 4 (on Kuka)"
+  - claim: "HER future beats HER final on the probe"
+    env: jaxvis/ImageReachGoalEasy-v0
+    better: ipg+her future
+    worse: ipg+her final
+    source: "Sec. IV-D, Fig. 8 (on Kuka)"
+  - claim: "HER future beats HER success on the probe"
+    env: jaxvis/ImageReachGoalEasy-v0
+    better: ipg+her future
+    worse: ipg+her success
+    source: "Sec. IV-D, Fig. 8 (on Kuka)"
+  - claim: "Feature-distance HER (future-F, paper threshold) beats future on the probe"
+    env: jaxvis/ImageReachGoalEasy-v0
+    better: ipg+her future-F
+    worse: ipg+her future
+    source: "Sec. IV-D, Fig. 8 (on Kuka)"
+  - claim: "Feature-distance HER (future-F, scale-free threshold) beats future on the probe"
+    env: jaxvis/ImageReachGoalEasy-v0
+    better: ipg+her future-F median
+    worse: ipg+her future
+    source: "jaxvis's her_threshold_scale=median (docs/protocol.md §10)"
