@@ -204,14 +204,16 @@ def pool(label: str, group: list[RunDir]) -> Method:
 
 
 def default_label(config: RunConfig) -> str:
-    """``algo[+her MODE][+ATTENTION-ARCH][+stackN][+lstm]``, e.g. ``ipg+her future+luong-1``;
-    the chance baselines (algo ``random``, ``zero``) are their algo's name."""
+    """``algo[+her MODE[ median]][+ATTENTION-ARCH][+stackN][+lstm]``, e.g.
+    ``ipg+her future+luong-1`` (``median``: the scale-free HER threshold); the chance
+    baselines (algo ``random``, ``zero``) are their algo's name."""
     if config.algo in CHANCE_ALGOS:
         return config.algo
     network = config.agent.network
     parts = [config.algo]
     if config.her != "none":
-        parts.append(f"her {config.her}")
+        scale = "" if config.her_threshold_scale == "absolute" else f" {config.her_threshold_scale}"
+        parts.append(f"her {config.her}{scale}")
     if network.attention != "none":
         parts.append(f"{network.attention}-{network.arch}")
     if network.frame_stack > 1:
@@ -222,12 +224,17 @@ def default_label(config: RunConfig) -> str:
 
 
 def method_labels(groups: list[list[RunDir]]) -> list[str]:
-    """Default labels; methods whose labels coincide are told apart by their first dir's name."""
+    """Default labels; methods whose labels coincide are told apart by their first dir's name
+    (a sweep's point name for a seed block ``<point>/seeds-A-Z``)."""
     labels = [default_label(group[0].config) for group in groups]
     return [
-        label if labels.count(label) == 1 else f"{label} ({group[0].path.name})"
+        label if labels.count(label) == 1 else f"{label} ({_dir_name(group[0].path)})"
         for label, group in zip(labels, groups, strict=True)
     ]
+
+
+def _dir_name(path: Path) -> str:
+    return path.parent.name if re.fullmatch(r"seeds-\d+-\d+", path.name) else path.name
 
 
 def run_dirs_in(path: Path) -> list[Path]:

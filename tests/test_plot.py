@@ -216,6 +216,21 @@ def test_chance_level_season_band_and_default_label():
         assert plot.default_label(types.SimpleNamespace(algo=algo)) == algo
 
 
+def test_labels_name_the_threshold_scale_and_tell_blocks_apart_by_their_point(tmp_path):
+    median = make_run(tmp_path / "f-median", noisy(0.2, 2), her="future-F",
+                      set_values={"her_threshold_scale": "median"})  # fmt: skip
+    assert (
+        plot.default_label(plot.read_run(median, plot.COLUMNS).config) == "ipg+her future-F median"
+    )
+    blocks = []
+    for point, rate in (("slow", 1e-4), ("fast", 1e-3)):
+        block = tmp_path / point / "seeds-0-1"
+        block.mkdir(parents=True)
+        blocks.append(make_run(block, noisy(0.2, 2), set_values={"agent.learning_rate": rate}))
+    groups = plot.group_by_method([plot.read_run(b, plot.COLUMNS) for b in blocks])
+    assert sorted(plot.method_labels(groups)) == ["ipg (fast)", "ipg (slow)"]
+
+
 CLAIMS = """\
 metric: train_cumulative
 secondary: val_last2
