@@ -45,9 +45,11 @@ def evaluate(
     seed: int,
     goals: bool = False,
     ready_first: bool | None = None,
+    on_recv: Callable[[], None] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Plays ``episodes`` deterministic episodes per seed (with ``goals``, the policy sees
-    (state, initial observation) pairs, as in training).
+    (state, initial observation) pairs, as in training). ``on_recv`` is called after every
+    batch of env results: the trainer's stop check, which raises to end validation early.
 
     ``ready_first`` (default: where the env offers it, ``EnvPool``) steps each env again as
     soon as its result is back, until it has played its quota, so no env waits for the
@@ -62,7 +64,8 @@ def evaluate(
     if ready_first is None:
         ready_first = hasattr(env, "recv")
     play = _play_ready_first if ready_first else _play_lockstep
-    finished = play(env, functools.partial(act, states), num_seeds, quota, seed, goals)
+    finished = play(env, functools.partial(act, states), num_seeds, quota, seed, goals,
+                    on_recv or _nothing)  # fmt: skip
     per_seed = np.array_split(np.arange(env.num_envs), num_seeds)
     means = [
         [math.fsum(x[k] for i in envs for x in finished[i]) / episodes for k in (0, 1)]
@@ -76,9 +79,14 @@ Finished = list[list[tuple[float, int]]]
 Policy = Callable[[np.ndarray], jax.Array]  # obs [S, E, ...] -> actions [S, E, A]
 
 
+def _nothing() -> None:
+    pass
+
+
 def _play_lockstep(
-    env: Any, policy: Policy, num_seeds: int, quota: np.ndarray, seed: int, goals: bool
-) -> Finished:
+    env: Any, policy: Policy, num_seeds: int, quota: np.ndarray, seed: int, goals: bool,
+    on_recv: Callable[[], None],
+) -> Finished:  # fmt: skip
     """Steps every env together until every quota (int ``[S * E]``) is played."""
     quota = quota.reshape(num_seeds, -1).copy()
     returns, lengths = np.zeros((2, *quota.shape))
@@ -89,6 +97,7 @@ def _play_lockstep(
     while quota.any():
         actions = np.asarray(policy(obs if tracker is None else tracker.pair(obs)))
         obs, reward, terminated, truncated, _ = env.step(flatten_seeds(actions))
+        on_recv()
         obs = unflatten_seeds(obs, num_seeds)
         returns += unflatten_seeds(reward, num_seeds)
         lengths += 1
@@ -104,8 +113,9 @@ def _play_lockstep(
 
 
 def _play_ready_first(
-    env: Any, policy: Policy, num_seeds: int, quota: np.ndarray, seed: int, goals: bool
-) -> Finished:
+    env: Any, policy: Policy, num_seeds: int, quota: np.ndarray, seed: int, goals: bool,
+    on_recv: Callable[[], None],
+) -> Finished:  # fmt: skip
     """Steps each env as soon as its result is back until its quota is played."""
     n, space, quota = env.num_envs, env.single_observation_space, quota.copy()
     obs = np.zeros((n, *space.shape), space.dtype)
@@ -116,6 +126,7 @@ def _play_ready_first(
     env.send_reset(seed=seed)
     while env.pending:
         new_obs, reward, terminated, truncated, _, env_ids = env.recv()
+        on_recv()
         for k, i in enumerate(env_ids):
             obs[i] = new_obs[k]
             if not started[i]:

@@ -196,7 +196,9 @@ class Trainer:
         val_seed = cfg.seed + EVAL_SEED_OFFSET + self.counters.season * self.eval_env.num_envs
         goals = self.her is not None
         val, val_len = evaluate(
-            self.eval_env, self.eval_act, state.agent, cfg.seeds, cfg.eval_episodes, val_seed, goals
+            *(self.eval_env, self.eval_act, state.agent, cfg.seeds, cfg.eval_episodes, val_seed),
+            goals=goals,
+            on_recv=self._check_stop,
         )
         self.counters.sac_updates = self.counters.sac_updates + ran
         row = self._book(stats, losses, val, val_len, steps, train_time, start)
@@ -205,11 +207,16 @@ class Trainer:
         progress.finish_season(_mean_return(stats), float(np.mean(val)), int(sum(stats.count())))
         return state, row
 
+    def _check_stop(self) -> None:
+        """Raises :class:`Interrupted` once a stop signal has arrived (the handler only
+        records it), so collection and validation end at their next env result."""
+        if self.stop_signal is not None:
+            raise Interrupted(self.stop_signal)
+
     def _on_recv(self, progress: RunProgress, done: int, episodes: int, return_sum: float) -> None:
         """After env results came back: ``done`` env steps this season (all envs), and the
         ``episodes`` finished so far with their summed return."""
-        if self.stop_signal is not None:
-            raise Interrupted(self.stop_signal)
+        self._check_stop()
         progress.update(done, episodes, return_sum / episodes if episodes else math.nan)
 
     def _book(self, stats, losses, val, val_len, steps, train_time, start) -> dict[str, Any]:
