@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import jax
@@ -16,10 +18,24 @@ import pytest
 # ``learning`` run long jitted training loops (about 14x slower unoptimised) and get full
 # optimisation. The flag is read at compile time; subprocesses inherit it from here.
 os.environ["JAX_DISABLE_MOST_OPTIMIZATIONS"] = "1"
-# Runs started here (and their subprocesses) keep no persistent compilation cache: the
-# suite's thousands of tiny programs would pile up in the user's cache directory, and a warm
-# cache would hide compile-time regressions. tests/training/test_run.py tests the cache.
-os.environ["JAXVIS_COMPILE_CACHE"] = "off"
+# The runs the suite starts (run.py and sweeps, in subprocesses and in-process through
+# run_training, which turns it on for the rest of its process) share one persistent
+# compilation cache of the suite's own, empty when it starts and removed when it ends: many of
+# them compile the same programs, which then load from disk, while every program still
+# compiles once per suite, so compile-time regressions still show. The user's cache is never
+# touched. xdist workers inherit the controller's directory; tests/training/test_run.py tests
+# the cache itself with directories of its own.
+if "PYTEST_XDIST_WORKER" not in os.environ:
+    os.environ["JAXVIS_COMPILE_CACHE"] = tempfile.mkdtemp(prefix="jaxvis-test-compile-cache-")
+    _OWN_CACHE = True
+else:
+    os.environ.setdefault("JAXVIS_COMPILE_CACHE", "off")
+    _OWN_CACHE = False
+
+
+def pytest_unconfigure(config):
+    if _OWN_CACHE:
+        shutil.rmtree(os.environ["JAXVIS_COMPILE_CACHE"], ignore_errors=True)
 
 
 @pytest.fixture(autouse=True)
