@@ -70,6 +70,7 @@ COLUMNS = (CUMULATIVE, VALIDATION)  # read from every run, beside --metric
 SUCCESS_ENVS = ("jaxvis/KukaDiverseObject", "jaxvis/ImageReach")  # score = success rate
 CONFIDENCE = 0.95
 POWER = 0.8
+SEEDS_LIMIT = 1000  # "seeds to detect" beyond this reads "> 1000"
 ALPHA = 0.05  # a claim's Holm-adjusted p-value must be below it
 MAX_CURVES = 5  # more methods in one figure make the bands unreadable
 MAX_TICKS = 12  # up to this many season ends get a tick each
@@ -140,6 +141,7 @@ class Comparison(NamedTuple):
     improvement: float
     improvement_ci: tuple[float, float]
     mdd: float
+    seeds_needed: int | None  # seeds per side to detect a true difference this large, or None
 
 
 # ---------------------------------------------------------------------------- reading, pooling
@@ -350,9 +352,12 @@ def compare(x: np.ndarray, y: np.ndarray, reps: int) -> Comparison:
     difference, diff_interval = stats.difference_interval(x, y, CONFIDENCE)
     improvement = stats.probability_of_improvement(x[:, None], y[:, None])
     improvement_ci = stats.probability_of_improvement_ci(x[:, None], y[:, None], reps, CONFIDENCE)
-    mdd = stats.minimum_detectable_difference(pooled_sd(x, y), x.size, y.size, CONFIDENCE, POWER)
+    sd = pooled_sd(x, y)
+    mdd = stats.minimum_detectable_difference(sd, x.size, y.size, CONFIDENCE, POWER)
+    needed = stats.seeds_to_detect(difference, sd, CONFIDENCE, POWER, SEEDS_LIMIT)
     p_value = stats.welch_p_value(x, y)
-    return Comparison(x, y, difference, diff_interval, p_value, improvement, improvement_ci, mdd)
+    return Comparison(x, y, difference, diff_interval, p_value, improvement, improvement_ci, mdd,
+                      needed)  # fmt: skip
 
 
 # ------------------------------------------------------------------------------- text, tables
@@ -486,7 +491,8 @@ def claims_header(spec: ClaimsSpec, seasons: int, reps: int, tested: int) -> lis
         )
     family = f"{tested} claim{'' if tested == 1 else 's'} with data"
     columns = ["claim", "env", "better", "worse", f"better - worse [95 % CI] ({spec.metric})"]
-    columns += ["P(better > worse) [95 % CI]", "MDD (80 % power)", "Holm p", "verdict"]
+    columns += ["P(better > worse) [95 % CI]", "MDD (80 % power)", "seeds to detect"]
+    columns += ["Holm p", "verdict"]
     columns += [f"better - worse [95 % CI] ({spec.secondary})"] if spec.secondary else []
     columns.append("source")
     return [
@@ -496,7 +502,9 @@ def claims_header(spec: ClaimsSpec, seasons: int, reps: int, tested: int) -> lis
         " (not adjusted for multiplicity); P(better > worse): the probability of improvement"
         f" with its 95 % stratified-bootstrap interval ({reps} resamples; descriptive,"
         " uncorrected); n: seeds per side; MDD: the minimum detectable difference of a"
-        " two-sided 5 % test at 80 % power, from the pooled seed SD; Holm p: the two-sided"
+        " two-sided 5 % test at 80 % power, from the pooled seed SD; seeds to detect: the"
+        " seeds per side at which the MDD falls to the observed difference (how many seeds"
+        " would detect a true difference of this size, unadjusted); Holm p: the two-sided"
         f" Welch p-value, Holm-adjusted over the {family}. Verdict: *supported* /"
         " *contradicted* = Holm p < 0.05 and a positive / negative difference; *not resolved"
         " (better - worse < X at 95 %)* = otherwise, X the upper bound of the interval; *no"
@@ -521,11 +529,16 @@ def claims_table(spec: ClaimsSpec, methods: list[Method], reps: int) -> list[str
         cells = [claim.text, claim.env, side_cell(better, x), side_cell(worse, y)]
         cells.append(difference_cell(comparison))
         if isinstance(comparison, str):
-            cells += ["n/a", "n/a", "n/a", comparison]
+            cells += ["n/a", "n/a", "n/a", "n/a", comparison]
         else:
             p, (low, high) = next(adjusted), comparison.improvement_ci
             cells += [f"{comparison.improvement:.2f} [{low:.2f}, {high:.2f}]"]
-            cells += [f"{comparison.mdd:.3f}", f"{p:.3f}", verdict(comparison, p)]
+            needed = comparison.seeds_needed
+            cells += [
+                f"{comparison.mdd:.3f}",
+                f"> {SEEDS_LIMIT}" if needed is None else str(needed),
+            ]
+            cells += [f"{p:.3f}", verdict(comparison, p)]
         if spec.secondary:
             cells.append(difference_cell(claim_comparison(claim, methods, spec.secondary, reps)))
         cells.append(claim.source)

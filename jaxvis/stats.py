@@ -520,6 +520,39 @@ def minimum_detectable_difference(
     return float(quantiles * sd * np.sqrt(1.0 / n_x + 1.0 / n_y))
 
 
+def seeds_to_detect(
+    difference: float, sd: float, confidence: float = 0.95, power: float = 0.8, limit: int = 1000
+) -> int | None:
+    """The fewest seeds per side ``n`` whose :func:`minimum_detectable_difference` with ``n``
+    seeds on both sides is at most ``|difference|``: how many seeds a comparison needs to
+    detect a true difference of this size with ``power``. ``None`` past ``limit`` seeds (or
+    for a zero difference); 2 where ``sd`` is 0.
+
+    Raises:
+        ValueError: ``difference`` not finite, or what :func:`minimum_detectable_difference`
+            refuses.
+    """
+    if isinstance(difference, bool) or not np.isfinite(difference):
+        raise ValueError(f"difference={difference!r} is not allowed; allowed: a finite float")
+    target = abs(float(difference))
+
+    def detects(n: int) -> bool:
+        return minimum_detectable_difference(sd, n, n, confidence, power) <= target
+
+    if target == 0 or not detects(limit):
+        return None
+    if detects(2):
+        return 2
+    low, high = 2, limit  # MDD falls as n grows: not detects(low), detects(high)
+    while high - low > 1:
+        middle = (low + high) // 2
+        if detects(middle):
+            high = middle
+        else:
+            low = middle
+    return high
+
+
 def holm(p_values: np.ndarray | list) -> np.ndarray:
     """Holm-Bonferroni step-down adjusted p-values, in the input order.
 

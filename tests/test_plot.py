@@ -265,19 +265,26 @@ def test_claims_give_each_verdict(claims_runs, tmp_path, capsys):
     text = (out / "claims.md").read_text()
     assert text in printed and "over the 3 claims with data" in text
     rows = {row[0]: row for row in table_rows(text)[1:]}
-    assert rows["ipg beats ppo"][8] == "supported"
-    assert rows["ppo beats ipg"][8] == "contradicted"
+    assert rows["ipg beats ppo"][9] == "supported"
+    assert rows["ppo beats ipg"][9] == "contradicted"
     sac = rows["sac beats ppo"]
     difference, low, high = numbers([sac[4]])
-    assert difference == 0.0 and sac[8] == f"not resolved (better - worse < {high:.3f} at 95 %)"
-    assert rows["her beats ipg"][2] == "(no run)" and rows["her beats ipg"][8] == "no data"
-    assert rows["ipg beats ppo on Kuka"][8] == "no data"
-    assert rows["ipg or sac beats ppo"][8].startswith("ambiguous: ipg, sac all match")
+    assert difference == 0.0 and sac[9] == f"not resolved (better - worse < {high:.3f} at 95 %)"
+    assert rows["her beats ipg"][2] == "(no run)" and rows["her beats ipg"][9] == "no data"
+    assert rows["ipg beats ppo on Kuka"][9] == "no data"
+    assert rows["ipg or sac beats ppo"][9].startswith("ambiguous: ipg, sac all match")
     supported = rows["ipg beats ppo"]
     assert supported[2:4] == ["ipg (n=4)", "ppo (n=4)"]
     assert numbers([supported[5]])[0] == 1.0  # every ipg seed beats every ppo seed
-    assert 0.0 < float(supported[6]) < 0.2 and float(supported[7]) < 0.05  # MDD, Holm p
-    assert numbers([supported[9]])[0] == pytest.approx(0.9 * numbers([supported[4]])[0], 0.05)
+    assert 0.0 < float(supported[6]) < 0.2 and float(supported[8]) < 0.05  # MDD, Holm p
+    # Seeds to detect: a difference larger than the MDD at 4 seeds needs at most 4; none of 0.
+    assert float(supported[6]) < difference_of(supported) and 2 <= int(supported[7]) <= 4
+    assert sac[7] == "> 1000"
+    assert numbers([supported[10]])[0] == pytest.approx(0.9 * numbers([supported[4]])[0], 0.05)
+
+
+def difference_of(row: list[str]) -> float:
+    return numbers([row[4]])[0]
 
 
 def test_claims_need_two_seeds_a_side(claims_runs, tmp_path, capsys):
@@ -287,7 +294,7 @@ def test_claims_need_two_seeds_a_side(claims_runs, tmp_path, capsys):
     args = [claims_runs[0], claims_runs[1], one, "--out", tmp_path, "--claims", path]
     assert run_plot(args, capsys)[0] == 0
     rows = {row[0]: row for row in table_rows((tmp_path / "claims.md").read_text())[1:]}
-    assert rows["sac beats ppo"][2] == "sac (n=1)" and rows["sac beats ppo"][8] == "no data"
+    assert rows["sac beats ppo"][2] == "sac (n=1)" and rows["sac beats ppo"][9] == "no data"
 
 
 @pytest.mark.parametrize(

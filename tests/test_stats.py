@@ -291,6 +291,23 @@ def test_minimum_detectable_difference_worked_value():
     assert stats.minimum_detectable_difference(0.04, 10, 10) < mdd
 
 
+def test_seeds_to_detect_is_the_fewest_seeds_whose_mdd_reaches_the_difference():
+    # SD 0.04: 5 seeds per side detect 0.0808 (worked value above), 4 do not.
+    mdd5 = stats.minimum_detectable_difference(0.04, 5, 5)
+    assert stats.seeds_to_detect(mdd5, 0.04) == 5
+    assert stats.seeds_to_detect(-mdd5, 0.04) == 5  # the sign does not matter
+    assert stats.seeds_to_detect(mdd5 * 0.999, 0.04) == 6
+    for difference in (0.01, 0.03, 0.2):
+        n = stats.seeds_to_detect(difference, 0.04)
+        assert stats.minimum_detectable_difference(0.04, n, n) <= difference
+        assert n == 2 or stats.minimum_detectable_difference(0.04, n - 1, n - 1) > difference
+    assert stats.seeds_to_detect(0.001, 1.0, limit=50) is None  # beyond the limit
+    assert stats.seeds_to_detect(0.0, 0.04) is None
+    assert stats.seeds_to_detect(0.1, 0.0) == 2
+    with pytest.raises(ValueError, match=r"difference=nan is not allowed"):
+        stats.seeds_to_detect(float("nan"), 0.04)
+
+
 def test_minimum_detectable_difference_is_detected_with_the_asked_power():
     # At the true difference MDD, a test at 0.05 on 5 vs 5 normal seeds (SD 0.04) rejects in
     # about 80 % of 4000 draws: Welch a little less (df <= 8, about 78 %), the pooled t test
