@@ -1,0 +1,225 @@
+"""What a seed-season costs on this machine, per cost class, and from it every sweep point.
+
+``run`` trains one season of each cost class with ``experiments/run.py`` (the user's command,
+2 seeds, the default env count, 10 validation episodes) into ``DIR/<class>/``; ``costs`` reads
+those runs and prints, per class, the seconds of one seed-season split into collection and
+update (``steps_per_s`` of ``metrics.csv`` covers both), validation per episode (the rest of
+the season's wall time) and compilation, then the predicted wall time of every point of the
+given sweep files at 5 and 10 seeds, and of each file's grid:
+
+    point (s) = seeds * seasons * (train + eval_episodes * validation per episode) + compile
+
+    python benchmarks/calibrate.py run docs/runs/calibration              # ~1 h on 2 cores
+    python benchmarks/calibrate.py run DIR --classes kuka-ipg reach-ipg   # some classes
+    python benchmarks/calibrate.py costs docs/runs/calibration experiments/configs/*.yaml
+
+A point takes the class of its env, algorithm, HER goal kind (pixels or ``-F``), attention
+type, frame stack and LSTM; a point with no class of its own takes the nearest costlier one,
+marked ``~`` in the table (for example stack 7 + Luong-0 without the LSTM takes stack 7 +
+Luong-0 + LSTM); ``*`` marks a point whose agent settings (network widths, epochs, ...) differ
+from its class's run, whose cost is then no prediction. Run it alone: other work on the cores
+inflates every figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import subprocess
+import sys
+from collections.abc import Iterable
+from pathlib import Path
+from typing import NamedTuple
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from jaxvis.training.config import RunConfig, config_to_dict, read_config  # noqa: E402
+from jaxvis.training.sweep import load_sweep  # noqa: E402
+
+KUKA_HER = ("--algo", "ipg", "--her", "future")
+# class -> run.py options. The cost classes of the shipped sweep files (docs/protocol.md §17).
+CLASSES = {
+    "kuka-ppo": ("--env", "kuka", "--algo", "ppo"),
+    "kuka-ipg": ("--env", "kuka", "--algo", "ipg"),
+    "kuka-sac": ("--env", "kuka", "--algo", "sac"),
+    "kuka-ipg-her": ("--env", "kuka", *KUKA_HER),
+    "kuka-ipg-her-F": ("--env", "kuka", "--algo", "ipg", "--her", "future-F"),
+    "kuka-luong-2": ("--env", "kuka", *KUKA_HER, "--attention", "luong", "--arch", "2"),
+    "kuka-bahdanau-0": ("--env", "kuka", *KUKA_HER, "--attention", "bahdanau", "--arch", "0"),
+    "kuka-stack-7": ("--env", "kuka", *KUKA_HER, "--stack", "7"),
+    "kuka-stack-7-luong-0-lstm": (
+        *("--env", "kuka", *KUKA_HER, "--stack", "7"),
+        *("--attention", "luong", "--arch", "0", "--lstm"),
+    ),
+    "racecar-ppo": ("--env", "racecar", "--algo", "ppo"),
+    "racecar-ipg": ("--env", "racecar", "--algo", "ipg"),
+    "reach-ipg": ("--env", "reach", "--algo", "ipg"),
+}
+# A class's fallbacks, costliest-nearest first, for points with no class of their own.
+NEAREST = {
+    "kuka-stack-7-luong-0": "kuka-stack-7-luong-0-lstm",
+    "kuka-stack-7-lstm": "kuka-stack-7-luong-0-lstm",
+    "kuka-luong-0": "kuka-luong-2",
+    "kuka-luong-1": "kuka-luong-2",
+    "kuka-luong-3": "kuka-luong-2",
+    "kuka-bahdanau-1": "kuka-bahdanau-0",
+    "kuka-bahdanau-2": "kuka-bahdanau-0",
+    "kuka-bahdanau-3": "kuka-bahdanau-0",
+    "racecar-sac": "racecar-ipg",
+    "racecar-ipg-her": "racecar-ipg",
+    "racecar-luong-2": "racecar-ipg",
+    "kuka-random": "kuka-ppo",
+    "kuka-zero": "kuka-ppo",
+}
+ENV_FAMILIES = {"KukaDiverseObject": "kuka", "Racecar": "racecar", "ImageReach": "reach"}
+
+
+class ClassCost(NamedTuple):
+    """One class's measured seconds per seed-season (its run's last season)."""
+
+    label: str
+    train_s: float  # collection + update of one seed's season
+    val_per_episode_s: float  # validation, per episode of one seed
+    compile_s: float  # the first season's compilation (once per run)
+    season_steps: int
+    envs_per_seed: int
+    agent: dict  # the run's agent config, which a point must share to take its cost as is
+
+
+def class_of(config: RunConfig) -> str:
+    """The cost class of a run config (module docstring), before the nearest-class fallback."""
+    env = next((short for key, short in ENV_FAMILIES.items() if key in config.env), config.env)
+    net = config.agent.network
+    if config.algo != "ipg" or config.her == "none":
+        name = config.algo
+    else:
+        name = "ipg-her-F" if config.her.endswith("-F") else "ipg-her"
+    parts = [env]
+    if net.frame_stack > 1:
+        parts.append(f"stack-{net.frame_stack}")
+    if net.attention != "none":
+        parts.append(f"{net.attention}-{net.arch}")
+    if net.use_lstm:
+        parts.append("lstm")
+    return "-".join(parts) if len(parts) > 1 else f"{env}-{name}"
+
+
+def read_rows(run_dir: Path) -> list[dict[str, float]]:
+    with open(run_dir / "metrics.csv", newline="") as f:
+        return [{k: float(v) for k, v in row.items() if v != ""} for row in csv.DictReader(f)]
+
+
+def measure(run_dir: Path) -> ClassCost:
+    """The seed-season cost of a calibration run: its last season, per seed."""
+    config = read_config(run_dir)
+    rows = read_rows(run_dir)
+    last = max(int(r["season"]) for r in rows)
+    season = [r for r in rows if int(r["season"]) == last][0]
+    first = [r for r in rows if int(r["season"]) == 0][0]
+    before = [r for r in rows if int(r["season"]) == last - 1]
+    wall = season["wall_time"] - (before[0]["wall_time"] if before else 0.0)
+    # The first season's wall time counts its compilation; take it out of a one-season run.
+    wall -= season["compile_s"] if last == 0 else 0.0
+    steps = config.season_steps * config.seeds  # all envs' steps this season
+    train = steps / season["steps_per_s"] - (season["compile_s"] if last == 0 else 0.0)
+    validation = wall - train
+    return ClassCost(
+        label=run_dir.name,
+        train_s=train / config.seeds,
+        val_per_episode_s=validation / (config.seeds * config.eval_episodes),
+        compile_s=first["compile_s"],
+        season_steps=config.season_steps,
+        envs_per_seed=config.envs_per_seed,
+        agent=agent_fields(config),
+    )
+
+
+def agent_fields(config: RunConfig) -> dict:
+    """The agent config as a dict, without its copy of the season length."""
+    agent = config_to_dict(config)["agent"]
+    agent.pop("season_steps", None)
+    return agent
+
+
+def seed_season_s(cost: ClassCost, season_steps: int, eval_episodes: int) -> float:
+    """Seconds of one seed's season of ``season_steps`` with ``eval_episodes`` validation."""
+    return cost.train_s * season_steps / cost.season_steps + eval_episodes * cost.val_per_episode_s
+
+
+def run_classes(out: Path, classes: Iterable[str], seasons: int, eval_episodes: int) -> int:
+    """Trains each class with run.py into ``out/<class>`` (one process each, in turn)."""
+    failed = 0
+    for label in classes:
+        command = [sys.executable, str(ROOT / "experiments" / "run.py"), *CLASSES[label],
+                   "--seeds", "2", "--seasons", str(seasons), "--eval-episodes",
+                   str(eval_episodes), "--out", str(out / label)]  # fmt: skip
+        print(f"{label}: {' '.join(command[1:])}", flush=True)
+        code = subprocess.run(command, cwd=ROOT).returncode
+        failed += code != 0
+    return 1 if failed else 0
+
+
+def print_costs(run_root: Path, sweep_files: list[Path], seeds: list[int]) -> None:
+    costs = {d.name: measure(d) for d in sorted(run_root.iterdir()) if (d / "metrics.csv").exists()}
+    print("| class | envs / seed | train s / seed-season | validation s / episode | "
+          "seed-season s (10 eval) | seed-season s (50 eval) | compile s |")  # fmt: skip
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for c in costs.values():
+        print(f"| {c.label} | {c.envs_per_seed} | {c.train_s:.0f} | {c.val_per_episode_s:.1f} | "
+              f"{seed_season_s(c, 1024, 10):.0f} | {seed_season_s(c, 1024, 50):.0f} | "
+              f"{c.compile_s:.0f} |")  # fmt: skip
+    for path in sweep_files:
+        sweep = load_sweep(path)
+        print(f"\n{path} ({sweep.name})\n")
+        heads = " | ".join(f"{n} seeds (h)" for n in seeds)
+        print(f"| point | class | seasons x steps, eval | {heads} |")
+        print("|---|---|---|" + "---:|" * len(seeds))
+        totals, missing = [0.0] * len(seeds), 0
+        for point in sweep.points:
+            config = point.config
+            label = class_of(config)
+            used = label if label in costs else NEAREST.get(label)
+            if used not in costs:
+                print(f"| {point.name} | {label}: not calibrated | | |")
+                missing += 1
+                continue
+            per = seed_season_s(costs[used], config.season_steps, config.eval_episodes)
+            hours = [(n * config.seasons * per + costs[used].compile_s) / 3600 for n in seeds]
+            totals = [t + h for t, h in zip(totals, hours, strict=True)]
+            # '~': another class's cost; '*': this class, but other agent settings (widths,
+            # epochs, ...) than its calibration run, so the cost is a guess either way.
+            mark = "" if used == label else "~"
+            mark += "" if agent_fields(config) == costs[used].agent else "*"
+            shape = f"{config.seasons} x {config.season_steps}, {config.eval_episodes}"
+            cells = " | ".join(f"{h:.1f}" for h in hours)
+            print(f"| {point.name} | {mark}{used} | {shape} | {cells} |")
+        partial = f" (without {missing} uncalibrated)" if missing else ""
+        print(f"| **grid**{partial} | | | " + " | ".join(f"**{t:.1f}**" for t in totals) + " |")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="train one season of each class")
+    run.add_argument("out", type=Path)
+    run.add_argument("--classes", nargs="+", default=list(CLASSES), choices=list(CLASSES))
+    run.add_argument("--seasons", type=int, default=1, help="seasons per class (the last is used)")
+    run.add_argument("--eval-episodes", type=int, default=10)
+    costs = sub.add_parser("costs", help="the class table and the sweep points' costs")
+    costs.add_argument("runs", type=Path, help="the directory 'run' wrote")
+    costs.add_argument("sweeps", type=Path, nargs="*", help="sweep files to cost")
+    costs.add_argument("--seeds", type=int, nargs="+", default=[5, 10])
+    args = parser.parse_args(argv)
+    if args.command == "run":
+        if args.seasons < 1 or args.eval_episodes < 1:
+            parser.error("--seasons and --eval-episodes must be >= 1")
+        return run_classes(args.out, args.classes, args.seasons, args.eval_episodes)
+    if not args.runs.is_dir():
+        parser.error(f"{args.runs} is not a directory of calibration runs")
+    print_costs(args.runs, args.sweeps, args.seeds)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
