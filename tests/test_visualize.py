@@ -62,3 +62,27 @@ def test_frames_below_one_exit_2(run_dir, capsys):
         visualize.main([str(run_dir), "--frames", "0"])
     assert exit_info.value.code == 2
     assert "visualize.py: error: --frames=0 is not allowed" in capsys.readouterr().err
+
+
+POLICY_MODES = REPO / "experiments" / "policy_modes.py"
+modes_spec = importlib.util.spec_from_file_location("policy_modes", POLICY_MODES)
+policy_modes = importlib.util.module_from_spec(modes_spec)
+modes_spec.loader.exec_module(policy_modes)
+
+
+def test_policy_modes_scores_each_seed_sampled_and_deterministic(tiny_runs, capsys):
+    assert policy_modes.main([str(tiny_runs["plain"]), "--episodes", "2"]) == 0
+    rows = [line.split("|")[1:-1] for line in capsys.readouterr().out.splitlines()[4:]]
+    assert [(r[0].strip(), r[1].strip()) for r in rows] == [
+        (seed, mode) for seed in ("0", "1") for mode in ("sampled", "deterministic")
+    ]
+    for _, mode, success, mu, sigma, clipped in rows:
+        assert 0 <= float(success) <= 1 and float(mu) >= 0 and float(sigma) > 0
+        assert (
+            clipped.strip() == "-" if mode.strip() == "deterministic" else 0 <= float(clipped) <= 1
+        )
+
+
+def test_policy_modes_refuses_what_it_cannot_read(tmp_path, capsys):
+    assert policy_modes.main([str(tmp_path)]) == 2
+    assert "policy_modes.py: error:" in capsys.readouterr().err
