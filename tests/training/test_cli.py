@@ -9,6 +9,7 @@ from jaxvis.agents.ipg.config import IPGConfig
 from jaxvis.agents.sac.config import SACConfig
 from jaxvis.envs.quiet import VERBOSE_ENV
 from jaxvis.training.cli import CliError, CliPaths, main_exit_code, parse_cli
+from jaxvis.training.compilation import default_cache_dir
 from jaxvis.training.config import (
     CONFIG_FILENAME,
     RunConfig,
@@ -160,7 +161,8 @@ def test_options_aliases_and_out(workdir):
     assert (config.seeds, config.envs_per_seed, config.workers, config.seasons) == (4, 2, 4, 3)
     assert (config.season_steps, config.eval_episodes, config.checkpoint_every) == (64, 5, 2)
     assert (config.seed_path, config.update_loop, config.seed) == ("vmap", "host", 7)
-    assert paths == CliPaths(out=Path("fresh"), resume=False)
+    # The compilation cache defaults to $JAXVIS_COMPILE_CACHE (the suite's own, tests/conftest.py).
+    assert paths == CliPaths(out=Path("fresh"), resume=False, compile_cache=default_cache_dir())
 
 
 def test_an_existing_empty_out_dir_is_fine(workdir):
@@ -184,7 +186,7 @@ def test_config_file_then_set_override_order(workdir):
 
 def test_resume_loads_the_config_and_may_raise_seasons(run_dir):
     config, paths = parse_cli(["--resume", str(run_dir)])
-    assert paths == CliPaths(out=run_dir, resume=True)
+    assert paths == CliPaths(out=run_dir, resume=True, compile_cache=default_cache_dir())
     assert (config.algo, config.seeds, config.seasons) == ("sac", 2, 5)
     # Options that agree with the run are accepted; --seasons may extend it.
     config, _ = parse_cli(["--resume", str(run_dir), "--algo", "sac", "--seeds", "2"])

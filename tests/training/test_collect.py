@@ -106,31 +106,29 @@ class _Stop(Exception):
 
 
 @pytest.mark.parametrize("ready_first", [False, True], ids=["lockstep", "ready-first"])
-def test_validation_checks_for_a_stop_after_every_env_result(ready_first):
+def test_validation_checks_for_a_stop_after_every_env_result(pool, ready_first):
     """The trainer's stop check runs inside validation too (a signal need not wait for 50
     Kuka episodes): the first check that raises ends it."""
-    env = make_vector_env("jaxvis/ImageReach-v0", SEEDS, ENVS, workers=SEEDS * ENVS)
-    try:
-        agent, states = agent_and_states(env, False)
-        act = over_seeds(functools.partial(deterministic_act, agent))
-        calls = []
-        evaluate(env, act, states, SEEDS, 4, 11, ready_first=ready_first,
-                 on_recv=lambda: calls.append(1))  # fmt: skip
-        # At least one result per env step of the episodes played (20 steps at most each).
-        assert len(calls) >= 4 * SEEDS if ready_first else len(calls) >= 2
+    agent, states = agent_and_states(pool, False)
+    act = over_seeds(functools.partial(deterministic_act, agent))
+    calls = []
+    evaluate(pool, act, states, SEEDS, 4, 11, ready_first=ready_first,
+             on_recv=lambda: calls.append(1))  # fmt: skip
+    # At least one result per env step of the episodes played (20 steps at most each).
+    assert len(calls) >= 4 * SEEDS if ready_first else len(calls) >= 2
 
-        def stop_at_third():
-            calls.append(1)
-            if len(calls) == 3:
-                raise _Stop
+    def stop_at_third():
+        calls.append(1)
+        if len(calls) == 3:
+            raise _Stop
 
-        calls.clear()
-        with pytest.raises(_Stop):
-            evaluate(env, act, states, SEEDS, 4, 11, ready_first=ready_first,
-                     on_recv=stop_at_third)  # fmt: skip
-        assert len(calls) == 3
-    finally:
-        env.close()
+    calls.clear()
+    with pytest.raises(_Stop):
+        evaluate(pool, act, states, SEEDS, 4, 11, ready_first=ready_first,
+                 on_recv=stop_at_third)  # fmt: skip
+    assert len(calls) == 3
+    while pool.pending:  # the steps sent before the stop, so the next test gets a quiet pool
+        pool.recv()
 
 
 def test_episode_stats_books_in_time_order():
