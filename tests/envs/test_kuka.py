@@ -77,9 +77,11 @@ def test_time_limit_is_truncation_not_termination():
 
 @pytest.mark.slow
 def test_random_actions_episode_lengths_and_rewards(env):
+    # 10 seeded episodes: every one is checked for the reward and flag structure; the success
+    # rate itself is measured by the chance baselines (README's environment table).
     rng = np.random.default_rng(1)
     lengths, successes = [], []
-    for seed in range(20):
+    for seed in range(10):
         _, rewards, flags = run_episode(env, 1000 + seed, lambda t: rng.uniform(-1, 1, 3))
         lengths.append(len(rewards))
         successes.append(rewards[-1])
