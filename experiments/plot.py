@@ -2,7 +2,7 @@
 
     python experiments/plot.py RUN_DIR... --out plots/ [--labels A,B,...] [--last 5] \
         [--metric mean_season_score] [--chance RANDOM_RUN_DIR] \
-        [--claims experiments/claims.yaml] [--reps 2000]
+        [--claims experiments/claims.yaml] [--reps 2000] [--reported LABEL=VALUE@SEASON ...]
 
 Run directories whose configs have equal ``method_key`` s (they differ only in ``seed``,
 ``seeds``, ``seasons``, ``workers``, ``checkpoint_every`` or ``seed_path``) are pooled into one
@@ -31,6 +31,12 @@ Writes into ``--out``:
   Holm-adjusted over the claims with data, and a verdict: *supported* / *contradicted* (Holm
   p < 0.05 and a positive / negative difference), *not resolved (better - worse < X at 95 %)*
   (X: the interval's upper bound) or *no data* (a side without a run or with < 2 seeds).
+
+``--reported LABEL=VALUE@SEASON`` (repeatable) sets a figure a paper reported for a method
+beside its runs, on the training metric: a hollow marker in the method's colour at that
+season's end in ``curves.png``'s training panel and on its row of ``final.png``, and a
+"reported" column in ``table.md``. The paper's Kuka numbers, for example, are cumulative
+training success at season 35: ``--reported ipg=0.49@35``.
 
 Interval rule (``jaxvis.stats.mean_interval``): below ``stats.T_BELOW_SEEDS`` (10) seeds a 95 %
 Student-t interval of the mean across seeds, from 10 seeds on a 95 % bootstrap-t (studentized
@@ -83,6 +89,8 @@ INTERVAL_NAMES = {
 INTERVAL_SHORT = {"t": "Student-t", "bootstrap": "bootstrap", "none": "none (n < 2)"}
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 LINESTYLES = ("-", "-.", ":")  # dashed is the chance lines'
+REPORTED_STYLE = {"linestyle": "none", "markersize": 10, "markerfacecolor": "none",
+                  "markeredgewidth": 1.8, "zorder": 4}  # fmt: skip
 CLAIM_KEYS = ("claim", "env", "better", "worse", "source")
 SPEC_KEYS = ("metric", "secondary", "claims")
 
@@ -122,6 +130,14 @@ class Claim(NamedTuple):
     better: tuple[str, ...]  # accepted method labels
     worse: tuple[str, ...]
     source: str
+
+
+class Reported(NamedTuple):
+    """A score a paper reported for the method labelled ``label``, at the end of ``season``."""
+
+    label: str
+    value: float
+    season: int
 
 
 class ClaimsSpec(NamedTuple):
@@ -406,11 +422,20 @@ def mean_cell(summary: Summary) -> str:
     return "n/a" if np.isnan(summary.mean) else f"{summary.mean:.3f}"
 
 
+def reported_cell(reported: Reported | None) -> str:
+    return "" if reported is None else f"{reported.value:.2f} (season {reported.season})"
+
+
 def results_table(
-    methods: list[Method], finals: dict[str, list[Summary]], val_metric: str
+    methods: list[Method],
+    finals: dict[str, list[Summary]],
+    val_metric: str,
+    reported: dict[str, Reported],
 ) -> list[str]:
-    """Markdown lines: per method n, seasons and both final scores (mean, 95 % interval)."""
+    """Markdown lines: per method n, seasons and both final scores (mean, 95 % interval), and
+    the ``reported`` score when any is given."""
     seasons = methods[0].curves[VALIDATION].shape[1]
+    extra = " reported |" if reported else ""
     lines = [
         f"Final validation = {describe_metric(val_metric, seasons)}; training cumulative ="
         f" {describe_metric(TRAIN, seasons)}, on Kuka the training success rate the paper"
@@ -419,14 +444,16 @@ def results_table(
         " from there on).",
         "",
         "| method | env | n | seasons | final val mean | final val 95 % interval"
-        " | train cumulative mean | train cumulative 95 % interval | interval |",
-        "|---|---|---|---|---|---|---|---|---|",
+        " | train cumulative mean | train cumulative 95 % interval | interval |" + extra,
+        "|---|---|---|---|---|---|---|---|---|" + ("---|" if reported else ""),
     ]
     for i, method in enumerate(methods):
         val, train = finals[val_metric][i], finals[TRAIN][i]
         cells = [method.label, method.config.env, str(len(method.seeds)), str(seasons)]
         cells += [mean_cell(val), interval_cell(val), mean_cell(train), interval_cell(train)]
         cells.append(INTERVAL_SHORT[train.interval.method])
+        if reported:
+            cells.append(reported_cell(reported.get(method.label)))
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 
@@ -659,6 +686,19 @@ def draw_curve(ax, index: int, method: Method, column: str, reps: int) -> np.nda
     return steps
 
 
+def draw_reported(ax, index: int, method: Method, reported: Reported) -> None:
+    """The paper's score for ``method``: a hollow marker in its colour at the end of
+    ``reported.season``."""
+    ax.plot(
+        method.config.season_steps * reported.season,
+        reported.value,
+        color=f"C{index % 10}",
+        marker=MARKERS[index % len(MARKERS)],
+        label=f"{method.label}: reported {reported.value:.2f} (season {reported.season})",
+        **REPORTED_STYLE,
+    )
+
+
 def style_score_axis(ax, methods: list[Method], axis: str) -> None:
     """Success rates get the range [0, 1] on ``axis`` ('x' or 'y'), with a small margin."""
     if score_name(methods) == "success rate":
@@ -666,10 +706,16 @@ def style_score_axis(ax, methods: list[Method], axis: str) -> None:
 
 
 def plot_curves(
-    methods: list[Method], chance: list[Method], metric: str, text: str, out: Path, reps: int
+    methods: list[Method],
+    chance: list[Method],
+    metric: str,
+    text: str,
+    out: Path,
+    reps: int,
+    reported: dict[str, Reported],
 ) -> None:
-    """``out`` (PNG): training (``metric``) and validation panels, one curve per method and a
-    dashed line per ``chance`` method."""
+    """``out`` (PNG): training (``metric``) and validation panels, one curve per method, a
+    dashed line per ``chance`` method and the ``reported`` scores on the training panel."""
     curves = [method for method in methods if not method.chance]
     if len(curves) > MAX_CURVES:
         print(
@@ -691,6 +737,9 @@ def plot_curves(
         if len(ends) <= MAX_TICKS:
             ax.set_xticks(sorted(ends))
         ax.grid(alpha=0.3)
+    for i, method in enumerate(curves):
+        if method.label in reported:
+            draw_reported(axes[0], i, method, reported[method.label])
     axes[0].set_ylabel(score_name(methods))
     style_score_axis(axes[0], methods, "y")
     handles, labels = axes[0].get_legend_handles_labels()
@@ -705,6 +754,22 @@ def plot_curves(
     figure.savefig(out)
 
 
+def draw_final(ax, row: int, summary: Summary) -> None:
+    """One final score on ``row``: its mean with the 95 % interval as error bars."""
+    low, high, _ = summary.interval
+    error = [[summary.mean - low], [high - summary.mean]] if np.isfinite(low) else None
+    ax.errorbar(
+        summary.mean,
+        row,
+        xerr=error,
+        fmt=MARKERS[row % len(MARKERS)],
+        color=f"C{row % 10}",
+        capsize=4,
+        markersize=6,
+        zorder=3,
+    )
+
+
 def plot_final(
     methods: list[Method],
     chance: list[Method],
@@ -712,9 +777,10 @@ def plot_final(
     val_metric: str,
     text: str,
     out: Path,
+    reported: dict[str, Reported],
 ) -> None:
     """``out`` (PNG): per method the two final scores, point and 95 % interval, one row
-    each, and a dashed line per ``chance`` method."""
+    each, a dashed line per ``chance`` method and the ``reported`` training scores (hollow)."""
     rows = [i for i, method in enumerate(methods) if not method.chance]
     figure, axes = new_figure((10, 2.0 + 0.42 * max(len(rows), 1)), text, sharex=True)
     seasons = methods[0].curves[VALIDATION].shape[1]
@@ -725,24 +791,18 @@ def plot_final(
     )
     for ax, (metric, column, title) in zip(axes, panels, strict=True):
         for row, i in enumerate(rows):
-            summary = finals[metric][i]
-            low, high, _ = summary.interval
-            error = [[summary.mean - low], [high - summary.mean]] if np.isfinite(low) else None
-            ax.errorbar(
-                summary.mean,
-                row,
-                xerr=error,
-                fmt=MARKERS[row % len(MARKERS)],
-                color=f"C{row % 10}",
-                capsize=4,
-                markersize=6,
-                zorder=3,
-            )
+            draw_final(ax, row, finals[metric][i])
+        if metric == TRAIN:
+            marks = [(row, reported[methods[i].label]) for row, i in enumerate(rows)
+                     if methods[i].label in reported]  # fmt: skip
+            for n, (row, mark) in enumerate(marks):
+                ax.plot(mark.value, row, marker=MARKERS[row % len(MARKERS)], color=f"C{row % 10}",
+                        label=None if n else "reported (hollow)", **REPORTED_STYLE)  # fmt: skip
         draw_chance(ax, chance, column, vertical=True)
         ax.set_title(title, fontsize=10)
         ax.set_xlabel(score_name(methods))
         ax.grid(alpha=0.3, axis="x")
-        if chance:
+        if ax.get_legend_handles_labels()[1]:
             ax.legend(fontsize=7, loc="best")
     style_score_axis(axes[0], methods, "x")
     labels = [f"{methods[i].label} (n={len(methods[i].seeds)})" for i in rows]
@@ -777,6 +837,13 @@ def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, list[Method]
     )
     parser.add_argument("--claims", type=Path, help="claims YAML file: writes claims.md")
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
+    parser.add_argument(
+        "--reported",
+        action="append",
+        default=[],
+        metavar="LABEL=VALUE@SEASON",
+        help="a paper's score of a method at a season's end, e.g. ipg=0.49@35 (repeatable)",
+    )
     args = parser.parse_args(argv)
     for name in ("last", "reps"):
         if getattr(args, name) < 1:
@@ -787,9 +854,34 @@ def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, list[Method]
         args.claims = read_claims(args.claims) if args.claims else None
         methods = load_methods(args.runs, columns, labels, "runs")
         chance = load_methods(args.chance, columns, None, "--chance runs")
+        args.reported = read_reported(args.reported, methods)
     except ValueError as error:
         parser.error(str(error))
     return args, methods, chance
+
+
+def read_reported(texts: list[str], methods: list[Method]) -> dict[str, Reported]:
+    """``--reported`` values by method label; a bad value or an unknown label raises
+    ValueError naming it and what is allowed."""
+    labels = [method.label for method in methods if not method.chance]
+    reported = {}
+    for text in texts:
+        label, _, rest = text.rpartition("=")
+        value, _, season = rest.partition("@")
+        try:
+            mark = Reported(label, float(value), int(season))
+        except ValueError:
+            mark = None
+        if not label or mark is None or mark.season < 1:
+            raise ValueError(f"--reported={text} is not allowed; allowed: LABEL=VALUE@SEASON"
+                             " with SEASON >= 1, e.g. ipg=0.49@35")  # fmt: skip
+        if label not in labels:
+            raise ValueError(f"--reported={text}: no method is labelled {label!r};"
+                             f" labels: {', '.join(labels)}")  # fmt: skip
+        if label in reported:
+            raise ValueError(f"--reported={text}: {label!r} is reported twice")
+        reported[label] = mark
+    return reported
 
 
 def write_and_print(path: Path, lines: list[str]) -> None:
@@ -808,12 +900,13 @@ def main(argv: list[str] | None = None) -> int:
     }
     text = caption(methods, finals[TRAIN])
     chance += [method for method in methods if method.chance]  # positional random/zero runs
-    plot_curves(methods, chance, args.metric, text, args.out / "curves.png", args.reps)
-    plot_final(methods, chance, finals, val_metric, text, args.out / "final.png")
+    curves, final = args.out / "curves.png", args.out / "final.png"
+    plot_curves(methods, chance, args.metric, text, curves, args.reps, args.reported)
+    plot_final(methods, chance, finals, val_metric, text, final, args.reported)
     written = ["curves.png", "final.png", "table.md"]
     write_and_print(
         args.out / "table.md",
-        ["# Results", "", text, ""] + results_table(methods, finals, val_metric),
+        ["# Results", "", text, ""] + results_table(methods, finals, val_metric, args.reported),
     )
     if args.claims:
         lines = ["# Claims", "", text, ""] + claims_table(args.claims, methods, args.reps)

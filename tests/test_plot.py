@@ -119,6 +119,22 @@ def test_writes_figures_and_a_table_with_a_caption(two_methods, tmp_path, capsys
         assert row[8] == "Student-t"
 
 
+def test_reported_scores_are_a_table_column_and_marks_in_both_figures(
+    two_methods, tmp_path, capsys
+):
+    plain = tmp_path / "plain"
+    assert run_plot([*two_methods, "--out", plain], capsys)[0] == 0
+    marked = tmp_path / "marked"
+    code, _, _ = run_plot([*two_methods, "--out", marked, "--reported", "ipg=0.55@5"], capsys)
+    assert code == 0
+    header, *rows = table_rows((marked / "table.md").read_text())
+    assert header[-1] == "reported"
+    assert {row[0]: row[-1] for row in rows} == {"ipg": "0.55 (season 5)", "ipg+luong-1": ""}
+    assert "reported" not in (plain / "table.md").read_text()
+    for name in ("curves.png", "final.png"):  # the marks are drawn: the images differ
+        assert (marked / name).read_bytes() != (plain / name).read_bytes()
+
+
 def test_two_seed_blocks_pool_into_the_numbers_of_one_run(tmp_path, capsys):
     scores = noisy(0.4, 4, seasons=4, seed=3)
     first = make_run(tmp_path / "first", scores[:2], seed=0, seeds=2)
@@ -344,7 +360,21 @@ def test_a_broken_run_directory_exits_2(two_methods, tmp_path, capsys, broken):
 
 @pytest.mark.parametrize(
     ("extra", "message"),
-    [(["--labels", "only-one"], "--labels has 1 labels"), (["--last", "0"], "--last=0")],
+    [
+        (["--labels", "only-one"], "--labels has 1 labels"),
+        (["--last", "0"], "--last=0"),
+        (["--reported", "ipg=0.5"], "--reported=ipg=0.5 is not allowed; allowed: LABEL=VALUE@"),
+        (["--reported", "ipg=half@35"], "--reported=ipg=half@35 is not allowed"),
+        (["--reported", "ipg=0.5@0"], "--reported=ipg=0.5@0 is not allowed"),
+        (
+            ["--reported", "sac=0.5@3"],
+            "--reported=sac=0.5@3: no method is labelled 'sac'; labels: ipg, ipg+luong-1",
+        ),
+        (
+            ["--reported", "ipg=0.5@3", "--reported", "ipg=0.6@3"],
+            "--reported=ipg=0.6@3: 'ipg' is reported twice",
+        ),
+    ],
 )
 def test_bad_options_exit_2(two_methods, tmp_path, capsys, extra, message):
     err = exit_2([*two_methods, "--out", tmp_path, *extra], capsys)
