@@ -7,7 +7,8 @@ update (``steps_per_s`` of ``metrics.csv`` covers both), validation per episode 
 the season's wall time) and compilation, then the predicted wall time of every point of the
 given sweep files at 5 and 10 seeds, and of each file's grid:
 
-    point (s) = seeds * seasons * (train + eval_episodes * validation per episode) + compile
+    point (s) = seeds * seasons * (train + eval_episodes * validation per episode)
+                + blocks * compile          (blocks: the point's seed blocks, one process each)
 
     python benchmarks/calibrate.py run docs/runs/calibration              # ~1 h on 2 cores
     python benchmarks/calibrate.py run DIR --classes kuka-ipg reach-ipg   # some classes
@@ -185,7 +186,10 @@ def print_costs(run_root: Path, sweep_files: list[Path], seeds: list[int]) -> No
                 missing += 1
                 continue
             per = seed_season_s(costs[used], config.season_steps, config.eval_episodes)
-            hours = [(n * config.seasons * per + costs[used].compile_s) / 3600 for n in seeds]
+            # Each seed block is its own run.py process and compiles once.
+            blocks = [-(-n // (point.options.get("seed_block") or n)) for n in seeds]
+            hours = [(n * config.seasons * per + b * costs[used].compile_s) / 3600
+                     for n, b in zip(seeds, blocks, strict=True)]  # fmt: skip
             totals = [t + h for t, h in zip(totals, hours, strict=True)]
             # '~': another class's cost; '*': this class, but other agent settings (widths,
             # epochs, ...) than its calibration run, so the cost is a guess either way.

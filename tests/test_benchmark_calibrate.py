@@ -1,0 +1,63 @@
+"""``benchmarks/calibrate.py costs`` on a hand-made calibration run: the seed-season split
+(collection + update, validation per episode, compile) and a sweep point's predicted hours,
+with worked numbers."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+from jaxvis.training.config import build_run_config, write_config
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import calibrate  # noqa: E402
+
+# One season of 2 seeds x 1024 steps: 2048 steps at 8 steps/s = 256 s, 200 s of it compiling;
+# the season's wall time 300 s, so validation (2 seeds x 10 episodes) took 300 - 256 = 44 s.
+ROW = {"season": 0, "steps_per_s": 8.0, "compile_s": 200.0, "wall_time": 300.0}
+TRAIN_S = (256.0 - 200.0) / 2  # per seed
+VAL_PER_EPISODE_S = 44.0 / 20
+SEED_SEASON_S = TRAIN_S + 10 * VAL_PER_EPISODE_S  # 28 + 22 = 50 s at 10 eval episodes
+
+
+@pytest.fixture
+def calibration(tmp_path) -> Path:
+    run = tmp_path / "runs" / "kuka-ipg"
+    options = {"algo": "ipg", "env": "kuka", "seeds": 2, "seasons": 1, "season_steps": 1024}
+    write_config(build_run_config({**options, "eval_episodes": 10, "envs_per_seed": 2}), run)
+    header = ",".join(ROW)
+    (run / "metrics.csv").write_text(f"{header}\n{','.join(str(v) for v in ROW.values())}\n")
+    return tmp_path / "runs"
+
+
+def test_a_class_costs_its_season_per_seed_split_into_train_and_validation(calibration):
+    cost = calibrate.measure(calibration / "kuka-ipg")
+    assert cost.train_s == pytest.approx(TRAIN_S)
+    assert cost.val_per_episode_s == pytest.approx(VAL_PER_EPISODE_S)
+    assert cost.compile_s == 200.0 and cost.envs_per_seed == 2
+    assert calibrate.seed_season_s(cost, 1024, 10) == pytest.approx(SEED_SEASON_S)
+    assert calibrate.seed_season_s(cost, 512, 50) == pytest.approx(TRAIN_S / 2 + 50 * 2.2)
+
+
+def test_a_point_costs_its_seed_seasons_and_one_compile_per_seed_block(
+    calibration, tmp_path, capsys
+):
+    sweep = tmp_path / "sweep.yaml"
+    sweep.write_text(
+        "name: s\ndescription: d\n"
+        "base: {env: kuka, algo: ipg, seeds: 5, seasons: 20, season_steps: 1024, "
+        "eval_episodes: 10}\n"
+        "points:\n  - {name: one-process}\n  - {name: blocks-of-1, seed_block: 1}\n"
+        "  - {name: luong, attention: luong, arch: 2}\n"
+    )
+    calibrate.print_costs(calibration, [sweep], [5])
+    rows = {line.split("|")[1].strip(): line for line in capsys.readouterr().out.splitlines()
+            if line.startswith("| ")}  # fmt: skip
+    hours = {name: float(rows[name].split("|")[4]) for name in ("one-process", "blocks-of-1")}
+    # 5 seeds x 20 seasons x 50 s = 5000 s, plus 1 compile (1.44 h) or 5 (1.67 h)
+    assert hours["one-process"] == pytest.approx((5000 + 200) / 3600, abs=0.05)
+    assert hours["blocks-of-1"] == pytest.approx((5000 + 5 * 200) / 3600, abs=0.05)
+    assert "kuka-luong-2: not calibrated" in rows["luong"]
+    assert "without 1 uncalibrated" in rows["**grid** (without 1 uncalibrated)"]
