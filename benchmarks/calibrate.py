@@ -10,7 +10,7 @@ given sweep files at 5 and 10 seeds, and of each file's grid:
     point (s) = seeds * seasons * (train + eval_episodes * validation per episode)
                 + blocks * compile          (blocks: the point's seed blocks, one process each)
 
-    python benchmarks/calibrate.py run docs/runs/calibration              # ~1 h on 2 cores
+    python benchmarks/calibrate.py run docs/runs/calibration              # > 2 h on 2 cores
     python benchmarks/calibrate.py run DIR --classes kuka-ipg reach-ipg   # some classes
     python benchmarks/calibrate.py costs docs/runs/calibration experiments/configs/*.yaml
 
