@@ -12,6 +12,7 @@ given sweep files at 5 and 10 seeds, and of each file's grid:
 
     python benchmarks/calibrate.py run docs/runs/calibration              # > 2 h on 2 cores
     python benchmarks/calibrate.py run DIR --classes kuka-ipg reach-ipg   # some classes
+    python benchmarks/calibrate.py run DIR --seeds 1      # the layout of seed_block 1 points
     python benchmarks/calibrate.py costs docs/runs/calibration experiments/configs/*.yaml
 
 A point takes the class of its env, algorithm, HER goal kind (pixels or ``-F``), attention
@@ -84,6 +85,7 @@ class ClassCost(NamedTuple):
     val_per_episode_s: float  # validation, per episode of one seed
     compile_s: float  # the first season's compilation (once per run)
     season_steps: int
+    seeds: int  # seeds in the run's process: the layout, with envs_per_seed, it was measured in
     envs_per_seed: int
     agent: dict  # the run's agent config, which a point must share to take its cost as is
 
@@ -131,6 +133,7 @@ def measure(run_dir: Path) -> ClassCost:
         val_per_episode_s=validation / (config.seeds * config.eval_episodes),
         compile_s=first["compile_s"],
         season_steps=config.season_steps,
+        seeds=config.seeds,
         envs_per_seed=config.envs_per_seed,
         agent=agent_fields(config),
     )
@@ -148,12 +151,14 @@ def seed_season_s(cost: ClassCost, season_steps: int, eval_episodes: int) -> flo
     return cost.train_s * season_steps / cost.season_steps + eval_episodes * cost.val_per_episode_s
 
 
-def run_classes(out: Path, classes: Iterable[str], seasons: int, eval_episodes: int) -> int:
+def run_classes(
+    out: Path, classes: Iterable[str], seasons: int, eval_episodes: int, seeds: int
+) -> int:
     """Trains each class with run.py into ``out/<class>`` (one process each, in turn)."""
     failed = 0
     for label in classes:
         command = [sys.executable, str(ROOT / "experiments" / "run.py"), *CLASSES[label],
-                   "--seeds", "2", "--seasons", str(seasons), "--eval-episodes",
+                   "--seeds", str(seeds), "--seasons", str(seasons), "--eval-episodes",
                    str(eval_episodes), "--out", str(out / label)]  # fmt: skip
         print(f"{label}: {' '.join(command[1:])}", flush=True)
         code = subprocess.run(command, cwd=ROOT).returncode
@@ -163,13 +168,14 @@ def run_classes(out: Path, classes: Iterable[str], seasons: int, eval_episodes: 
 
 def print_costs(run_root: Path, sweep_files: list[Path], seeds: list[int]) -> None:
     costs = {d.name: measure(d) for d in sorted(run_root.iterdir()) if (d / "metrics.csv").exists()}
-    print("| class | envs / seed | train s / seed-season | validation s / episode | "
+    print("| class | seeds x envs / seed | train s / seed-season | validation s / episode | "
           "seed-season s (10 eval) | seed-season s (50 eval) | compile s |")  # fmt: skip
     print("|---|---:|---:|---:|---:|---:|---:|")
     for c in costs.values():
-        print(f"| {c.label} | {c.envs_per_seed} | {c.train_s:.0f} | {c.val_per_episode_s:.1f} | "
-              f"{seed_season_s(c, 1024, 10):.0f} | {seed_season_s(c, 1024, 50):.0f} | "
-              f"{c.compile_s:.0f} |")  # fmt: skip
+        cells = (f"{c.seeds} x {c.envs_per_seed}", f"{c.train_s:.0f}", f"{c.val_per_episode_s:.1f}",
+                 f"{seed_season_s(c, 1024, 10):.0f}", f"{seed_season_s(c, 1024, 50):.0f}",
+                 f"{c.compile_s:.0f}")  # fmt: skip
+        print(f"| {c.label} | " + " | ".join(cells) + " |")
     for path in sweep_files:
         sweep = load_sweep(path)
         print(f"\n{path} ({sweep.name})\n")
@@ -210,15 +216,18 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--classes", nargs="+", default=list(CLASSES), choices=list(CLASSES))
     run.add_argument("--seasons", type=int, default=1, help="seasons per class (the last is used)")
     run.add_argument("--eval-episodes", type=int, default=10)
+    run.add_argument("--seeds", type=int, default=2, help="seeds in each class's process")
     costs = sub.add_parser("costs", help="the class table and the sweep points' costs")
     costs.add_argument("runs", type=Path, help="the directory 'run' wrote")
     costs.add_argument("sweeps", type=Path, nargs="*", help="sweep files to cost")
     costs.add_argument("--seeds", type=int, nargs="+", default=[5, 10])
     args = parser.parse_args(argv)
     if args.command == "run":
-        if args.seasons < 1 or args.eval_episodes < 1:
-            parser.error("--seasons and --eval-episodes must be >= 1")
-        return run_classes(args.out, args.classes, args.seasons, args.eval_episodes)
+        for name in ("seasons", "eval_episodes", "seeds"):
+            if getattr(args, name) < 1:
+                flag = "--" + name.replace("_", "-")
+                parser.error(f"{flag}={getattr(args, name)} is not allowed; allowed: int >= 1")
+        return run_classes(args.out, args.classes, args.seasons, args.eval_episodes, args.seeds)
     if not args.runs.is_dir():
         parser.error(f"{args.runs} is not a directory of calibration runs")
     print_costs(args.runs, args.sweeps, args.seeds)

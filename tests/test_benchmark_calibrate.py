@@ -36,7 +36,7 @@ def test_a_class_costs_its_season_per_seed_split_into_train_and_validation(calib
     cost = calibrate.measure(calibration / "kuka-ipg")
     assert cost.train_s == pytest.approx(TRAIN_S)
     assert cost.val_per_episode_s == pytest.approx(VAL_PER_EPISODE_S)
-    assert cost.compile_s == 200.0 and cost.envs_per_seed == 2
+    assert cost.compile_s == 200.0 and (cost.seeds, cost.envs_per_seed) == (2, 2)
     assert calibrate.seed_season_s(cost, 1024, 10) == pytest.approx(SEED_SEASON_S)
     assert calibrate.seed_season_s(cost, 512, 50) == pytest.approx(TRAIN_S / 2 + 50 * 2.2)
 
@@ -59,5 +59,14 @@ def test_a_point_costs_its_seed_seasons_and_one_compile_per_seed_block(
     # 5 seeds x 20 seasons x 50 s = 5000 s, plus 1 compile (1.44 h) or 5 (1.67 h)
     assert hours["one-process"] == pytest.approx((5000 + 200) / 3600, abs=0.05)
     assert hours["blocks-of-1"] == pytest.approx((5000 + 5 * 200) / 3600, abs=0.05)
+    assert rows["kuka-ipg"].split("|")[2].strip() == "2 x 2"  # the layout it was measured in
     assert "kuka-luong-2: not calibrated" in rows["luong"]
     assert "without 1 uncalibrated" in rows["**grid** (without 1 uncalibrated)"]
+
+
+@pytest.mark.parametrize("flag", ["--seeds", "--seasons", "--eval-episodes"])
+def test_run_refuses_a_count_below_one(tmp_path, capsys, flag):
+    with pytest.raises(SystemExit) as exit_info:
+        calibrate.main(["run", str(tmp_path), flag, "0"])
+    assert exit_info.value.code == 2
+    assert f"{flag}=0 is not allowed; allowed: int >= 1" in capsys.readouterr().err
