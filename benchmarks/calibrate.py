@@ -167,7 +167,12 @@ def run_classes(
 
 
 def print_costs(run_root: Path, sweep_files: list[Path], seeds: list[int]) -> None:
-    costs = {d.name: measure(d) for d in sorted(run_root.iterdir()) if (d / "metrics.csv").exists()}
+    costs = {}
+    for run in sorted(d for d in run_root.iterdir() if (d / "metrics.csv").exists()):
+        if read_rows(run):
+            costs[run.name] = measure(run)
+        else:  # a class still running, or one that failed before its season ended
+            print(f"calibrate.py: {run} has no finished season; left out", file=sys.stderr)
     print("| class | seeds x envs / seed | train s / seed-season | validation s / episode | "
           "seed-season s (10 eval) | seed-season s (50 eval) | compile s |")  # fmt: skip
     print("|---|---:|---:|---:|---:|---:|---:|")

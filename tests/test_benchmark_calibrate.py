@@ -52,6 +52,11 @@ def test_a_point_costs_its_seed_seasons_and_one_compile_per_seed_block(
         "points:\n  - {name: one-process}\n  - {name: blocks-of-1, seed_block: 1}\n"
         "  - {name: luong, attention: luong, arch: 2}\n"
     )
+    running = calibration / "kuka-ppo"  # a class whose season has not ended: left out
+    running.mkdir()
+    (running / "metrics.csv").write_text(",".join(ROW) + "\n")
+    calibrate.print_costs(calibration, [sweep], [5])
+    assert "has no finished season; left out" in capsys.readouterr().err
     calibrate.print_costs(calibration, [sweep], [5])
     rows = {line.split("|")[1].strip(): line for line in capsys.readouterr().out.splitlines()
             if line.startswith("| ")}  # fmt: skip
