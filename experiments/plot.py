@@ -686,17 +686,10 @@ def draw_curve(ax, index: int, method: Method, column: str, reps: int) -> np.nda
     return steps
 
 
-def draw_reported(ax, index: int, method: Method, reported: Reported) -> None:
-    """The paper's score for ``method``: a hollow marker in its colour at the end of
-    ``reported.season``."""
-    ax.plot(
-        method.config.season_steps * reported.season,
-        reported.value,
-        color=f"C{index % 10}",
-        marker=MARKERS[index % len(MARKERS)],
-        label=f"{method.label}: reported {reported.value:.2f} (season {reported.season})",
-        **REPORTED_STYLE,
-    )
+def draw_reported(ax, x: float, y: float, index: int, label: str | None) -> None:
+    """A reported score at ``(x, y)``: the hollow marker of the ``index``-th method's style."""
+    marker, colour = MARKERS[index % len(MARKERS)], f"C{index % 10}"
+    ax.plot(x, y, marker=marker, color=colour, label=label, **REPORTED_STYLE)
 
 
 def style_score_axis(ax, methods: list[Method], axis: str) -> None:
@@ -738,8 +731,9 @@ def plot_curves(
             ax.set_xticks(sorted(ends))
         ax.grid(alpha=0.3)
     for i, method in enumerate(curves):
-        if method.label in reported:
-            draw_reported(axes[0], i, method, reported[method.label])
+        if (mark := reported.get(method.label)) is not None:
+            label = f"{method.label}: reported {mark.value:.2f} (season {mark.season})"
+            draw_reported(axes[0], method.config.season_steps * mark.season, mark.value, i, label)
     axes[0].set_ylabel(score_name(methods))
     style_score_axis(axes[0], methods, "y")
     handles, labels = axes[0].get_legend_handles_labels()
@@ -796,8 +790,7 @@ def plot_final(
             marks = [(row, reported[methods[i].label]) for row, i in enumerate(rows)
                      if methods[i].label in reported]  # fmt: skip
             for n, (row, mark) in enumerate(marks):
-                ax.plot(mark.value, row, marker=MARKERS[row % len(MARKERS)], color=f"C{row % 10}",
-                        label=None if n else "reported (hollow)", **REPORTED_STYLE)  # fmt: skip
+                draw_reported(ax, mark.value, row, row, None if n else "reported (hollow)")
         draw_chance(ax, chance, column, vertical=True)
         ax.set_title(title, fontsize=10)
         ax.set_xlabel(score_name(methods))

@@ -56,9 +56,9 @@ def test_a_point_costs_its_seed_seasons_and_one_compile_per_seed_block(
     running.mkdir()
     (running / "metrics.csv").write_text(",".join(ROW) + "\n")
     calibrate.print_costs(calibration, [sweep], [5])
-    assert "has no finished season; left out" in capsys.readouterr().err
-    calibrate.print_costs(calibration, [sweep], [5])
-    rows = {line.split("|")[1].strip(): line for line in capsys.readouterr().out.splitlines()
+    printed = capsys.readouterr()
+    assert "has no finished season; left out" in printed.err
+    rows = {line.split("|")[1].strip(): line for line in printed.out.splitlines()
             if line.startswith("| ")}  # fmt: skip
     hours = {name: float(rows[name].split("|")[4]) for name in ("one-process", "blocks-of-1")}
     # 5 seeds x 20 seasons x 50 s = 5000 s, plus 1 compile (1.44 h) or 5 (1.67 h)
