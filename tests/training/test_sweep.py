@@ -117,9 +117,11 @@ def test_the_studies_run_what_they_say():
         ("ipg", "future"),
     ]
     shape = {
-        (c.seeds, c.seasons, c.season_steps, c.eval_episodes) for c in (p.config for p in headline)
+        (c.seeds, c.envs_per_seed, c.seasons, c.season_steps, c.eval_episodes)
+        for c in (p.config for p in headline)
     }
-    assert shape == {(5, 20, 1024, 10)}
+    # 4 envs per seed: the calibrated layout (a sweep does not pick run.py's automatic count)
+    assert shape == {(5, 4, 20, 1024, 10)}
 
 
 def test_the_paper_files_list_26_distinct_configurations_in_32_points():
