@@ -19,8 +19,9 @@ A point takes the class of its env, algorithm, HER goal kind (pixels or ``-F``),
 type, frame stack and LSTM; a point with no class of its own takes the nearest costlier one,
 marked ``~`` in the table (for example stack 7 + Luong-0 without the LSTM takes stack 7 +
 Luong-0 + LSTM); ``*`` marks a point whose agent settings (network widths, epochs, ...) differ
-from its class's run, whose cost is then no prediction. Run it alone: other work on the cores
-inflates every figure.
+from its class's run, and ``!`` one whose processes run another layout (seeds per block x envs
+per seed) than its class's run, whose cost is then no prediction either. Run it alone: other
+work on the cores inflates every figure.
 """
 
 from __future__ import annotations
@@ -185,15 +186,15 @@ def print_costs(run_root: Path, sweep_files: list[Path], seeds: list[int]) -> No
         sweep = load_sweep(path)
         print(f"\n{path} ({sweep.name})\n")
         heads = " | ".join(f"{n} seeds (h)" for n in seeds)
-        print(f"| point | class | seasons x steps, eval | {heads} |")
-        print("|---|---|---|" + "---:|" * len(seeds))
+        print(f"| point | class | seasons x steps, eval | seeds x envs / seed | {heads} |")
+        print("|---|---|---|---:|" + "---:|" * len(seeds))
         totals, missing = [0.0] * len(seeds), 0
         for point in sweep.points:
             config = point.config
             label = class_of(config)
             used = label if label in costs else NEAREST.get(label)
             if used not in costs:
-                print(f"| {point.name} | {label}: not calibrated | | |")
+                print(f"| {point.name} | {label}: not calibrated |" + " |" * (2 + len(seeds)))
                 missing += 1
                 continue
             per = seed_season_s(costs[used], config.season_steps, config.eval_episodes)
@@ -203,12 +204,18 @@ def print_costs(run_root: Path, sweep_files: list[Path], seeds: list[int]) -> No
                      for n, b in zip(seeds, blocks, strict=True)]  # fmt: skip
             totals = [t + h for t, h in zip(totals, hours, strict=True)]
             # '~': another class's cost; '*': this class, but other agent settings (widths,
-            # epochs, ...) than its calibration run, so the cost is a guess either way.
+            # epochs, ...) than its calibration run; '!': its processes run another number of
+            # seeds or envs than the calibration's, which changes the steps/s. The cost is a
+            # guess in each case.
+            cost = costs[used]
+            layout = (point.options.get("seed_block") or config.seeds, config.envs_per_seed)
             mark = "" if used == label else "~"
-            mark += "" if agent_fields(config) == costs[used].agent else "*"
+            mark += "" if agent_fields(config) == cost.agent else "*"
+            mark += "" if layout == (cost.seeds, cost.envs_per_seed) else "!"
             shape = f"{config.seasons} x {config.season_steps}, {config.eval_episodes}"
             cells = " | ".join(f"{h:.1f}" for h in hours)
-            print(f"| {point.name} | {mark}{used} | {shape} | {cells} |")
+            print(f"| {point.name} | {mark}{used} | {shape} | {layout[0]} x {layout[1]} | "
+                  f"{cells} |")  # fmt: skip
         partial = f" (without {missing} uncalibrated)" if missing else ""
         print(f"| **grid**{partial} | | | " + " | ".join(f"**{t:.1f}**" for t in totals) + " |")
 

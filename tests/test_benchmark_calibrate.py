@@ -50,6 +50,7 @@ def test_a_point_costs_its_seed_seasons_and_one_compile_per_seed_block(
         "base: {env: kuka, algo: ipg, seeds: 5, seasons: 20, season_steps: 1024, "
         "eval_episodes: 10}\n"
         "points:\n  - {name: one-process}\n  - {name: blocks-of-1, seed_block: 1}\n"
+        "  - {name: its-layout, seed_block: 2, envs_per_seed: 2}\n"
         "  - {name: luong, attention: luong, arch: 2}\n"
     )
     running = calibration / "kuka-ppo"  # a class whose season has not ended: left out
@@ -60,11 +61,16 @@ def test_a_point_costs_its_seed_seasons_and_one_compile_per_seed_block(
     assert "has no finished season; left out" in printed.err
     rows = {line.split("|")[1].strip(): line for line in printed.out.splitlines()
             if line.startswith("| ")}  # fmt: skip
-    hours = {name: float(rows[name].split("|")[4]) for name in ("one-process", "blocks-of-1")}
+    hours = {name: float(rows[name].split("|")[5]) for name in ("one-process", "blocks-of-1")}
     # 5 seeds x 20 seasons x 50 s = 5000 s, plus 1 compile (1.44 h) or 5 (1.67 h)
     assert hours["one-process"] == pytest.approx((5000 + 200) / 3600, abs=0.05)
     assert hours["blocks-of-1"] == pytest.approx((5000 + 5 * 200) / 3600, abs=0.05)
     assert rows["kuka-ipg"].split("|")[2].strip() == "2 x 2"  # the layout it was measured in
+    # '!': a layout (seeds per process x envs per seed) other than the class's 2 x 2
+    cells = {name: [c.strip() for c in rows[name].split("|")[2:5]] for name in rows}
+    assert cells["one-process"] == ["!kuka-ipg", "20 x 1024, 10", "5 x 1"]
+    assert cells["blocks-of-1"] == ["!kuka-ipg", "20 x 1024, 10", "1 x 1"]
+    assert cells["its-layout"] == ["kuka-ipg", "20 x 1024, 10", "2 x 2"]
     assert "kuka-luong-2: not calibrated" in rows["luong"]
     assert "without 1 uncalibrated" in rows["**grid** (without 1 uncalibrated)"]
 
