@@ -28,11 +28,10 @@ NormName = Literal["affine", "batch", "none"]
 KERAS_BN_EPSILON = 1e-3
 KERAS_BN_MOMENTUM = 0.99
 # Pixels per conv call with conv_chunk=None on the CPU: 32 frames of 40x40, 22 of 48x48.
-# Forward + backward of the paper's torso on 128 frames (benchmarks/README.md): Kuka 48x48
-# 54.6 ms in one call, 30.1 ms in chunks of 22, 29.9 of 32; Racecar 40x40 32.6 against 18.1
-# ms in chunks of 32. Small frames gain little and compile longer per chunk (16x16, 8 filters,
-# 512 frames: 10.4 ms / 0.7 s compile in one call, 9.2 ms / 4.7 s in chunks of 32), so they
-# get chunks of the same pixel count (200 frames).
+# XLA:CPU's backward convolutions on a whole minibatch of Kuka or Racecar frames run at about
+# half the speed they reach in chunks of this size; small frames gain little and compile
+# longer per chunk, so they get chunks of the same pixel count (the measurements are in
+# benchmarks/README.md, "The learner alone").
 CPU_CONV_CHUNK_PIXELS = 32 * 40 * 40
 
 
