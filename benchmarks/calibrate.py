@@ -217,7 +217,7 @@ def print_costs(run_root: Path, sweep_files: list[Path], seeds: list[int]) -> No
             print(f"| {point.name} | {mark}{used} | {shape} | {layout[0]} x {layout[1]} | "
                   f"{cells} |")  # fmt: skip
         partial = f" (without {missing} uncalibrated)" if missing else ""
-        print(f"| **grid**{partial} | | | " + " | ".join(f"**{t:.1f}**" for t in totals) + " |")
+        print(f"| **grid**{partial} | | | | " + " | ".join(f"**{t:.1f}**" for t in totals) + " |")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -73,6 +73,9 @@ def test_a_point_costs_its_seed_seasons_and_one_compile_per_seed_block(
     assert cells["its-layout"] == ["kuka-ipg", "20 x 1024, 10", "2 x 2"]
     assert "kuka-luong-2: not calibrated" in rows["luong"]
     assert "without 1 uncalibrated" in rows["**grid** (without 1 uncalibrated)"]
+    tables = printed.out.split("\n\n")
+    for table in (t for t in tables if t.startswith("| ")):  # every row has the header's cells
+        assert len({line.count("|") for line in table.splitlines()}) == 1, table
 
 
 @pytest.mark.parametrize("flag", ["--seeds", "--seasons", "--eval-episodes"])
