@@ -53,7 +53,7 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 from training_vs_env import train_jaxvis
-from update_throughput import ACTION, BATCH, OBS, SEASON, build, timed
+from update_throughput import ACTION, BATCH, OBS, SEASON, build, timed_pair
 from update_throughput import transitions as random_transitions
 
 from jaxvis.agents import PPOConfig, SACConfig, make_ppo
@@ -190,26 +190,33 @@ def compare(
             "jaxvis_updates": jaxvis_updates(algo, rows[-1])}  # fmt: skip
 
 
-def learner_row(algo: str, env, rng: np.random.Generator, reps: int) -> tuple[float, float]:
-    """(jaxvis ms, SB3 ms) per gradient step of ``algo`` on fixed random Kuka batches: SAC
-    5 steps on replay batches of 128, PPO (``ppo-joint``: with ``joint_step``) one epoch of a
-    1024-step season in minibatches of 128, each through the library's own update code."""
-    agent, batch = build(algo.partition("-")[0], 1, 5, rng)
+def learner_row(algo: str, env, rng: np.random.Generator, reps: int) -> tuple[float, float, float]:
+    """(jaxvis ms, SB3 ms, median of the per-rep ratios jaxvis/SB3) per gradient step of
+    ``algo`` on fixed random Kuka batches: SAC 5 steps on replay batches of 128, PPO
+    (``ppo-joint``: with ``joint_step``) one season's update (1024 steps, the default 20
+    epochs of minibatches of 128), each through the library's own update code. jaxvis's
+    update also computes the season's values and log-probs, which SB3 computes while
+    collecting (outside ``train``); over 20 epochs that is a twentieth of what it is over
+    one. The two sides are timed in alternation, so that a machine whose speed drifts slows
+    both alike."""
+    epochs = PPOConfig().num_epochs
+    agent, batch = build(algo.partition("-")[0], epochs, 5, rng)
     if algo == "ppo-joint":
-        agent = make_ppo(PPOConfig(num_epochs=1, joint_step=True, baseline_coef=1.0), OBS, ACTION)
+        joint = PPOConfig(joint_step=True, baseline_coef=1.0)
+        agent = make_ppo(joint, OBS, ACTION)
     update = make_update(agent, "sequential", "auto")
     states = jax.vmap(agent.init)(jax.random.split(jax.random.key(0), 1))
     one, keys = jax.tree.map(lambda x: x[None], batch), jax.random.split(jax.random.key(1), 1)
-    ours = timed(lambda: update(states, one, keys), reps)
     model = sb3_model(algo, env)
     model.set_logger(configure(None, []))
     fill_sb3(model, algo, rng)
     if algo == "sac":
         steps, call = 5, functools.partial(model.train, gradient_steps=5, batch_size=BATCH)
     else:
-        model.n_epochs = 1
-        steps, call = SEASON // BATCH, model.train
-    return 1e3 * ours / steps, 1e3 * timed(call, reps) / steps
+        model.n_epochs = epochs
+        steps, call = epochs * SEASON // BATCH, model.train
+    ours, theirs, ratio = timed_pair(lambda: update(states, one, keys), call, reps)
+    return 1e3 * ours / steps, 1e3 * theirs / steps, 1 / ratio
 
 
 class _RandomImageEnv(gymnasium.Env):
@@ -262,14 +269,14 @@ def main() -> None:
           f"({jax.default_backend()}), torch {torch.__version__} ({torch.get_num_threads()} "
           f"threads), stable-baselines3 {stable_baselines3.__version__}\n")  # fmt: skip
     if args.learner_only:
-        print("| learner, per gradient step | jaxvis (ms) | SB3 (ms) | jaxvis / SB3 |")
+        print("| learner, per gradient step | jaxvis (ms) | SB3 (ms) | jaxvis / SB3 (per rep) |")
         print("|---|---|---|---|")
         rng, env = np.random.default_rng(0), DummyVecEnv([_RandomImageEnv])
         labels = {"sac": "SAC step (critic, actor, alpha)", "ppo": "PPO minibatch step",
                   "ppo-joint": "PPO minibatch step, joint_step"}  # fmt: skip
         for algo, label in labels.items():
-            ours, theirs = learner_row(algo, env, rng, args.reps)
-            print(f"| {label}, batch 128 | {ours:.1f} | {theirs:.1f} | {ours / theirs:.2f} |",
+            ours, theirs, ratio = learner_row(algo, env, rng, args.reps)
+            print(f"| {label}, batch 128 | {ours:.1f} | {theirs:.1f} | {ratio:.2f} |",
                   flush=True)  # fmt: skip
         return
     algos = args.algos.split(",")
