@@ -22,19 +22,24 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 from update_throughput import ACTION, BATCH, OBS, SEASON, timed, transitions
 
 from jaxvis.agents import PPOConfig, make_ppo
 from jaxvis.agents.base import gradient_step
-from jaxvis.agents.onpolicy import _joint_loss, baseline_loss
+from jaxvis.agents.onpolicy import _actor_loss_on_images, _joint_loss, baseline_loss
 from jaxvis.agents.ppo.agent import ppo_actor_loss
 from jaxvis.training.updates import make_update
 
 
+def actor_loss(agent, batch):
+    """The PPO actor loss on ``batch`` from torso features: ``(params, f_s) -> (loss, aux)``."""
+    return partial(ppo_actor_loss, networks=agent.networks, batch=batch, config=agent.config)
+
+
 def actor_on_images(params, agent, batch):
     """The PPO actor loss from images (torso, heads, log-probs, surrogate)."""
-    loss = partial(ppo_actor_loss, networks=agent.networks, batch=batch, config=agent.config)
-    return loss(params, agent.networks.features(params, batch.obs))
+    return _actor_loss_on_images(params, actor_loss(agent, batch), agent.networks, batch.obs)
 
 
 def pieces(agent, joint_agent, state, joint_state, rollout, season, minibatch, idx, key):
@@ -47,7 +52,7 @@ def pieces(agent, joint_agent, state, joint_state, rollout, season, minibatch, i
 
     def adam(g, opt_state, p):
         updates, opt_state = agent.actor_optimizer.update(g, opt_state, p)
-        return jax.tree.map(jnp.add, p, updates), opt_state
+        return optax.apply_updates(p, updates), opt_state
 
     def actor_step(s, b):
         return gradient_step(actor_on_images, agent.actor_optimizer, s.params,
@@ -58,8 +63,7 @@ def pieces(agent, joint_agent, state, joint_state, rollout, season, minibatch, i
                              s.baseline_opt_state, nets, b)  # fmt: skip
 
     def joint_loss(p, b):
-        actor = partial(ppo_actor_loss, networks=nets, batch=b, config=agent.config)
-        return _joint_loss(p, actor, nets, b, joint_agent.config.baseline_coef)
+        return _joint_loss(p, actor_loss(agent, b), nets, b, joint_agent.config.baseline_coef)
 
     jit, grad = jax.jit, partial(jax.value_and_grad, has_aux=True)
     f = {
