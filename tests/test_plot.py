@@ -394,7 +394,8 @@ def test_the_script_refuses_a_non_run_directory(tmp_path):
 
 def test_the_committed_kuka_results_are_run_directories():
     """The README's reduced-protocol table is plot.py's output on these directories."""
-    dirs = sorted((ROOT / "docs" / "runs").glob("kuka_*/*"))
+    studies = ("kuka_algorithms", "kuka_her", "kuka_chance")
+    dirs = sorted(d for s in studies for d in (ROOT / "docs" / "runs" / s).iterdir())
     assert len(dirs) == 8  # 5 + 2 methods and the random baseline (kuka_chance)
     for run_dir in dirs:
         run = plot.read_run(run_dir, plot.COLUMNS)
@@ -403,3 +404,15 @@ def test_the_committed_kuka_results_are_run_directories():
     for name in ("curves.png", "final.png", "table.md", "claims.md"):
         for results in ("kuka_algorithms", "kuka_her"):
             assert (ROOT / "docs" / "results" / results / name).is_file()
+
+
+def test_the_committed_kuka_headline_blocks_are_full_seed_blocks():
+    """Each committed headline block is one finished seed of 20 seasons, pooled by point."""
+    points = sorted((ROOT / "docs" / "runs" / "kuka_headline").iterdir())
+    assert points, "no headline point committed"
+    for point in points:
+        (method,) = plot.load_methods([point], plot.COLUMNS, None, "headline")
+        blocks = sorted(point.glob("seeds-*"))
+        assert method.seeds == [int(b.name.split("-")[1]) for b in blocks], point
+        assert method.curves["val_score"].shape == (len(blocks), 20), point
+        assert method.config.env == "jaxvis/KukaDiverseObject-v0"
