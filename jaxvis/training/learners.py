@@ -136,7 +136,49 @@ def _add_rows(state: replay.BufferState, rows: Transition) -> replay.BufferState
     return jax.lax.scan(lambda s, row: (replay.add(s, row), None), state, rows)[0]
 
 
-add_rows = jax.jit(jax.vmap(_add_rows))  # [S] buffers, rows [S, T, E]
+def _add_successes(store: SuccessStore, rows: Transition) -> SuccessStore:
+    """Every next state of rows ``[T, E]`` that earned env reward 1."""
+    return success_add(store, rows.next_obs.reshape(-1, *rows.next_obs.shape[2:]),
+                       rows.reward.reshape(-1))  # fmt: skip
+
+
+# [S] buffers / success stores, rows [S, T, E]. The first add of a call keeps its input (the
+# trainer may still save the season-start state); the adds after it write in place into the
+# copy the first one made.
+add_rows = jax.jit(jax.vmap(_add_rows))
+add_successes = jax.jit(jax.vmap(_add_successes))
+_add_rows_in_place = jax.jit(jax.vmap(_add_rows), donate_argnums=0)
+_add_successes_in_place = jax.jit(jax.vmap(_add_successes), donate_argnums=0)
+
+
+def time_chunks(steps: int) -> list[tuple[int, int]]:
+    """``[start, stop)`` spans covering ``range(steps)`` in order, one per power of two in
+    ``steps``'s binary form, largest first: ``75 -> [(0, 64), (64, 72), (72, 74), (74, 75)]``.
+
+    A ready-first segment leaves a different number of rows each time, and every new ``T``
+    would compile ``add_rows`` again (on a Kuka buffer far longer than the add itself); in these
+    chunks a run compiles one program per power of two however its segment lengths vary."""
+    spans, start = [], 0
+    for bit in reversed(range(steps.bit_length())):
+        if steps >> bit & 1:
+            spans.append((start, start + (1 << bit)))
+            start += 1 << bit
+    return spans
+
+
+def store_rows(learner: LearnerState, rows: Transition, her: HERConfig | None) -> LearnerState:
+    """Adds rows ``[S, T, E]`` to the buffers in time order, in :func:`time_chunks`; with HER
+    the states only (goals are relabelled at sample time), and their env-reward-1 next states
+    to the success stores."""
+    if her is not None:
+        rows = rows._replace(obs=plain(rows.obs), next_obs=plain(rows.next_obs))
+    buffer, success = learner.buffer, learner.success
+    for k, (start, stop) in enumerate(time_chunks(rows.reward.shape[1])):
+        chunk = jax.tree.map(lambda x, a=start, b=stop: x[:, a:b], rows)
+        buffer = (add_rows if k == 0 else _add_rows_in_place)(buffer, chunk)
+        if her is not None:
+            success = (add_successes if k == 0 else _add_successes_in_place)(success, chunk)
+    return learner.replace(buffer=buffer, success=success)
 
 
 def sample_batches(
@@ -161,26 +203,6 @@ def sample_batches(
                      features_fn=features)  # fmt: skip
     batches = jax.vmap(sample)(keys)
     return pair_goal_transition(batches, networks.obs_rank)
-
-
-def _add_successes(store: SuccessStore, rows: Transition) -> SuccessStore:
-    """Every next state of a season (rows ``[T, E]``) that earned env reward 1."""
-    return success_add(store, rows.next_obs.reshape(-1, *rows.next_obs.shape[2:]),
-                       rows.reward.reshape(-1))  # fmt: skip
-
-
-add_successes = jax.jit(jax.vmap(_add_successes))
-
-
-def store_rows(learner: LearnerState, rows: Transition, her: HERConfig | None) -> LearnerState:
-    """Adds rows ``[S, T, E]`` to the buffers; with HER the states only (goals are relabelled
-    at sample time), and their env-reward-1 next states to the success stores."""
-    if her is None:
-        return learner.replace(buffer=add_rows(learner.buffer, rows))
-    rows = rows._replace(obs=plain(rows.obs), next_obs=plain(rows.next_obs))
-    return learner.replace(
-        buffer=add_rows(learner.buffer, rows), success=add_successes(learner.success, rows)
-    )
 
 
 def replay_buffer(config: Any, example: Transition, num_envs: int) -> replay.BufferState:

@@ -5,14 +5,27 @@ Real envs (in-process ImageReach) and a tiny SAC agent."""
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from jaxvis.agents.sac.schedule import owed_updates, updates_due
+from jaxvis.replay import buffer as replay
+from jaxvis.replay.her import HERConfig, success_init
 from jaxvis.training.cli import parse_cli
 from jaxvis.training.collect import Segment
-from jaxvis.training.learners import Counters, SACLearner, split_evenly
+from jaxvis.training.learners import (
+    Counters,
+    LearnerState,
+    SACLearner,
+    add_rows,
+    add_successes,
+    split_evenly,
+    store_rows,
+    time_chunks,
+)
 from jaxvis.training.loop import Trainer, collect_in_segments
+from jaxvis.types import Transition
 
 SAC = ["--algo", "sac", "--env", "reach", "--workers", "1", "--eval-episodes", "1",
        "--set", "agent.network.conv_filters=[4, 4]", "--set", "agent.network.torso_hidden=[8]",
@@ -34,6 +47,43 @@ def test_split_evenly_gives_the_first_live_envs_the_remainder():
     # Envs at the season's end get nothing; a seed with none live gets nothing.
     live = np.array([[False, True, True], [False, False, False]])
     np.testing.assert_array_equal(split_evenly(np.array([3, 2]), live), [0, 2, 1, 0, 0, 0])
+
+
+def test_time_chunks_cover_the_steps_in_order_in_powers_of_two():
+    assert time_chunks(75) == [(0, 64), (64, 72), (72, 74), (74, 75)]
+    assert time_chunks(256) == [(0, 256)] and time_chunks(1) == [(0, 1)] and time_chunks(0) == []
+    for steps in range(1, 300):
+        spans = time_chunks(steps)
+        assert [a for a, _ in spans] == [0] + [b for _, b in spans[:-1]] and spans[-1][1] == steps
+
+
+def test_rows_stored_in_chunks_equal_one_scan_over_all_of_them():
+    """store_rows (time chunks, the later ones in place) leaves the buffers and success stores
+    exactly as one add of all the rows would, and keeps its input state intact."""
+    rng = np.random.default_rng(0)
+    seeds, steps, envs = 2, 75, 3
+    ends = rng.random((seeds, steps, envs)) < 0.2
+    frames = rng.integers(0, 256, (seeds, steps, envs, 2, 4, 4, 3), np.uint8)  # state, goal
+    rows = Transition(
+        obs=jnp.asarray(frames), action=jnp.asarray(rng.normal(size=(seeds, steps, envs, 2))),
+        reward=jnp.asarray((rng.random((seeds, steps, envs)) < 0.3).astype(np.float32)),
+        next_obs=jnp.asarray(np.roll(frames, -1, axis=1)), terminated=jnp.asarray(ends),
+        truncated=jnp.zeros((seeds, steps, envs), bool),
+    )  # fmt: skip
+    one = Transition(np.zeros((4, 4, 3), np.uint8), np.zeros(2, np.float32), np.float32(0),
+                     np.zeros((4, 4, 3), np.uint8), False, False)  # fmt: skip
+    stacked = lambda x: jax.tree.map(lambda leaf: jnp.stack([leaf] * seeds), x)  # noqa: E731
+    start = LearnerState(agent={}, buffer=stacked(replay.init(one, 64, envs)),
+                         success=stacked(success_init((4, 4, 3), capacity=16)),
+                         key=jax.random.split(jax.random.key(0), seeds))  # fmt: skip
+    before = jax.tree.map(np.array, (start.buffer, start.success))
+    chunked = store_rows(start, rows, HERConfig(strategy="future"))
+    states = rows._replace(obs=rows.obs[:, :, :, 0], next_obs=rows.next_obs[:, :, :, 0])
+    jax.tree.map(np.testing.assert_array_equal, chunked.buffer, add_rows(start.buffer, states))
+    whole = add_successes(start.success, states)
+    jax.tree.map(np.testing.assert_array_equal, chunked.success, whole)
+    assert int(whole.count.min()) > 16  # the success ring wrapped within the rows
+    jax.tree.map(np.testing.assert_array_equal, (start.buffer, start.success), before)
 
 
 def test_next_segment_asks_for_the_episodes_to_each_seeds_next_burst(tmp_path):
