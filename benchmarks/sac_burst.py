@@ -1,7 +1,8 @@
 """Where a SAC update burst's time goes on Kuka-shaped data, host shell included: the agent's
 update alone on a fixed batch, the learner's gradient step (keys, replay sample, update,
 metric sums) and the burst as the season loop runs it (the rows since the last burst into the
-buffer, then ``gradient_steps`` steps and one host sync), each timed to completion.
+buffer, then ``gradient_steps`` steps and one host sync), each timed to completion; and the
+rows stored with a number of rows not stored before, as every ready-first segment leaves.
 
     python benchmarks/sac_burst.py                  # 1 seed, a full 20000-slot buffer
     python benchmarks/sac_burst.py --rows 150 --reps 5
@@ -19,7 +20,7 @@ from update_throughput import timed
 
 from jaxvis.training.build import build_run
 from jaxvis.training.config import build_run_config
-from jaxvis.training.learners import _add_metrics, store_seed_rows
+from jaxvis.training.learners import _add_metrics, add_rows, store_seed_rows
 from jaxvis.types import Transition
 
 OBS = gymnasium.spaces.Box(0, 255, (48, 48, 3), np.uint8)
@@ -61,6 +62,15 @@ def main() -> None:
     step = timed(lambda: sac._gradient_step(learner, active)[0].agent, args.reps)
     rows = random_rows(rng, args.rows, args.envs)
     store = timed(lambda: store_seed_rows(learner, [rows], None).buffer, args.reps)
+    # Ready-first segments leave a different number of rows each burst: each call here stores
+    # a length not stored before (the warm-up call's included).
+    fresh = iter([random_rows(rng, args.rows + 1 + i, args.envs) for i in range(args.reps + 1)])
+    ragged = timed(lambda: store_seed_rows(learner, [next(fresh)], None).buffer, args.reps)
+    # Baseline: the same in one scan over all rows, as before the time chunks.
+    lengths = range(args.rows + args.reps + 2, args.rows + 2 * args.reps + 3)
+    whole_fresh = iter([jax.tree.map(lambda x: x[None], random_rows(rng, n, args.envs))
+                        for n in lengths])  # fmt: skip
+    unchunked = timed(lambda: add_rows(learner.buffer, next(whole_fresh)), args.reps)
 
     def burst():
         state, sums = store_seed_rows(learner, [rows], None), {}
@@ -78,6 +88,8 @@ def main() -> None:
     for name, seconds in (("agent.update (fixed batch)", update), ("replay sample", sample),
                           ("learner gradient step (keys, sample, update)", step),
                           ("rows into the buffer", store),
+                          ("rows into the buffer, a new number of rows", ragged),
+                          ("the same in one scan (before the time chunks)", unchunked),
                           (f"burst: rows + {steps} steps + sync", whole),
                           ("burst per gradient step", whole / steps)):  # fmt: skip
         print(f"| {name} | {1000 * seconds:.1f} |")
