@@ -4,7 +4,8 @@ of the bare vector env's random-action steps/s on the same envs, measured in one
 Training steps/s is the trainer's own ``steps_per_s`` (env steps of a season over the time of
 its collection and update, validation excluded) of the last of ``--seasons`` seasons, so the
 first season's compilation is left out. The trainer's ``update_s`` splits that time: seconds of
-gradient updates, and the steps/s of the rest (env stepping and acting). The bare env is the
+gradient updates, and the steps/s of the rest (env stepping and acting); ``compile_s`` is what
+the season still compiled (inside either part). The bare env is the
 same number of sub-envs stepped with random actions, lockstep (gymnasium's ``AsyncVectorEnv``)
 and ready-first (``EnvPool``, what the trainer uses: PPO and IPG all season, SAC with the
 original schedule between its update bursts); "in seasons" is the trainer's own ready-first
@@ -92,14 +93,16 @@ def season_rate(env_id: str, envs: int, season_steps: int, seconds: float) -> fl
 
 def training_rate(
     algo: str, env: str, envs: int, season_steps: int, seasons: int
-) -> tuple[float, float]:
-    """The trainer's ``steps_per_s`` and ``update_s`` (seconds of gradient updates) in its
-    last season (1 seed, ``envs`` sub-envs); ``algo`` is ``sac``, ``ppo``, ``ipg``, or
-    ``ppo-joint``/``ipg-joint`` (module docstring)."""
+) -> tuple[float, float, float]:
+    """The trainer's ``steps_per_s``, ``update_s`` (seconds of gradient updates) and
+    ``compile_s`` (seconds of XLA compilation) in its last season (1 seed, ``envs``
+    sub-envs); ``algo`` is ``sac``, ``ppo``, ``ipg``, or ``ppo-joint``/``ipg-joint`` (module
+    docstring)."""
     name, _, variant = algo.partition("-")
     sets = ("agent.joint_step=true",) if variant == "joint" else ()
     _, rows = train_jaxvis(name, env, envs, season_steps, seasons, sets)
-    return float(rows[-1]["steps_per_s"]), float(rows[-1]["update_s"])
+    last = rows[-1]
+    return float(last["steps_per_s"]), float(last["update_s"]), float(last["compile_s"])
 
 
 def main() -> None:
@@ -125,18 +128,21 @@ def main() -> None:
         "ready-first": vector_rate(env_id, args.envs, "pool", args.seconds),
         "ready-first in seasons": season_rate(env_id, args.envs, args.season_steps, args.seconds),
     }
-    rows = [(f"bare env, {name}", rate, rate / bare["ready-first"], "", "")
+    rows = [(f"bare env, {name}", rate, rate / bare["ready-first"], "", "", "")
             for name, rate in bare.items()]  # fmt: skip
     steps = args.season_steps * args.envs
     for algo in algos:
-        rate, update = training_rate(algo, env_id, args.envs, args.season_steps, args.seasons)
+        rate, update, compile_s = training_rate(
+            algo, env_id, args.envs, args.season_steps, args.seasons
+        )
         rest = steps / (steps / rate - update)  # steps/s while not updating: stepping, acting
         rows.append((f"{algo} training", rate, rate / bare["ready-first"], f"{update:.1f}",
-                     f"{rest:.2f}"))  # fmt: skip
+                     f"{rest:.2f}", f"{compile_s:.1f}"))  # fmt: skip
     print("| what | env steps/s | fraction of bare ready-first | update s per season | "
-          "steps/s outside the update |\n|---|---|---|---|---|")  # fmt: skip
-    for name, rate, fraction, update, rest in rows:
-        print(f"| {name} | {rate:.2f} | {fraction:.2f} | {update} | {rest} |")
+          "steps/s outside the update | compile s in the season |\n"
+          "|---|---|---|---|---|---|")  # fmt: skip
+    for name, rate, fraction, update, rest, compile_s in rows:
+        print(f"| {name} | {rate:.2f} | {fraction:.2f} | {update} | {rest} | {compile_s} |")
     print(f"\n(measured in {time.perf_counter() - start:.0f} s)")
 
 

@@ -43,7 +43,7 @@ from jaxvis.replay.her import (
     success_add,
 )
 from jaxvis.training.collect import WHOLE_SEASON, SeasonCollection, Segment, plain
-from jaxvis.training.seeds import over_seeds, seed_slice, stack_seeds
+from jaxvis.training.seeds import over_seeds, seed_slice
 from jaxvis.training.updates import keep_stopped, make_update
 from jaxvis.types import Metrics, Transition
 
@@ -167,14 +167,17 @@ def time_chunks(steps: int) -> list[tuple[int, int]]:
 
 
 def store_rows(learner: LearnerState, rows: Transition, her: HERConfig | None) -> LearnerState:
-    """Adds rows ``[S, T, E]`` to the buffers in time order, in :func:`time_chunks`; with HER
-    the states only (goals are relabelled at sample time), and their env-reward-1 next states
-    to the success stores."""
+    """Adds rows ``[S, T, E]`` (host or device arrays) to the buffers in time order, in
+    :func:`time_chunks`; with HER the states only (goals are relabelled at sample time), and
+    their env-reward-1 next states to the success stores."""
     if her is not None:
         rows = rows._replace(obs=plain(rows.obs), next_obs=plain(rows.next_obs))
     buffer, success = learner.buffer, learner.success
-    for k, (start, stop) in enumerate(time_chunks(rows.reward.shape[1])):
-        chunk = jax.tree.map(lambda x, a=start, b=stop: x[:, a:b], rows)
+    steps = rows.reward.shape[1]
+    for k, (start, stop) in enumerate(time_chunks(steps)):
+        # Host rows slice for free; a device array's slice compiles for every new bound.
+        whole = stop - start == steps
+        chunk = rows if whole else jax.tree.map(lambda x, a=start, b=stop: x[:, a:b], rows)
         buffer = (add_rows if k == 0 else _add_rows_in_place)(buffer, chunk)
         if her is not None:
             success = (add_successes if k == 0 else _add_successes_in_place)(success, chunk)
@@ -216,18 +219,20 @@ def replay_buffer(config: Any, example: Transition, num_envs: int) -> replay.Buf
 def store_seed_rows(
     learner: LearnerState, rows: list[Transition], her: HERConfig | None
 ) -> LearnerState:
-    """:func:`store_rows` of per-seed rows ``[T_s, E]``: one call over all seeds when every
-    ``T_s`` is equal, else seed by seed on a copy of the seed's buffer put back (segments
-    leave seeds at different steps; buffers are otherwise never sliced)."""
+    """:func:`store_rows` of per-seed host rows ``[T_s, E]``: one call over all seeds when
+    every ``T_s`` is equal, else seed by seed on a copy of the seed's buffer put back
+    (segments leave seeds at different steps; buffers are otherwise never sliced). The rows
+    stay on the host until each chunk's add, because device ops on them (stacking, slicing)
+    would compile again for every new ``T_s``."""
     lengths = {len(r.reward) for r in rows}
     if lengths == {0}:
         return learner
     if len(lengths) == 1:
-        return store_rows(learner, _seed_axis_first(stack_seeds(rows)), her)
+        return store_rows(learner, jax.tree.map(lambda *x: np.stack(x), *rows), her)
     for i, seed_rows in enumerate(rows):
         if len(seed_rows.reward):
             one = seed_range(learner, i)
-            one = store_rows(one, _seed_axis_first(jax.tree.map(lambda x: x[None], seed_rows)), her)
+            one = store_rows(one, jax.tree.map(lambda x: x[None], seed_rows), her)
             learner = learner.replace(
                 buffer=_put_seeds(learner.buffer, one.buffer, i),
                 success=_put_seeds(learner.success, one.success, i),

@@ -57,7 +57,8 @@ def test_time_chunks_cover_the_steps_in_order_in_powers_of_two():
         assert [a for a, _ in spans] == [0] + [b for _, b in spans[:-1]] and spans[-1][1] == steps
 
 
-def test_rows_stored_in_chunks_equal_one_scan_over_all_of_them():
+@pytest.mark.parametrize("where", ["host", "device"])
+def test_rows_stored_in_chunks_equal_one_scan_over_all_of_them(where):
     """store_rows (time chunks, the later ones in place) leaves the buffers and success stores
     exactly as one add of all the rows would, and keeps its input state intact."""
     rng = np.random.default_rng(0)
@@ -77,7 +78,8 @@ def test_rows_stored_in_chunks_equal_one_scan_over_all_of_them():
                          success=stacked(success_init((4, 4, 3), capacity=16)),
                          key=jax.random.split(jax.random.key(0), seeds))  # fmt: skip
     before = jax.tree.map(np.array, (start.buffer, start.success))
-    chunked = store_rows(start, rows, HERConfig(strategy="future"))
+    stored = rows if where == "device" else jax.tree.map(np.asarray, rows)
+    chunked = store_rows(start, stored, HERConfig(strategy="future"))
     states = rows._replace(obs=rows.obs[:, :, :, 0], next_obs=rows.next_obs[:, :, :, 0])
     jax.tree.map(np.testing.assert_array_equal, chunked.buffer, add_rows(start.buffer, states))
     whole = add_successes(start.success, states)
