@@ -10,7 +10,8 @@ same number of sub-envs stepped with random actions, lockstep (gymnasium's ``Asy
 and ready-first (``EnvPool``, what the trainer uses: PPO and IPG all season, SAC with the
 original schedule between its update bursts); "in seasons" is the trainer's own ready-first
 collection with random actions (``season_rate``), which adds the season structure to the
-ready-first row.
+ready-first row. The ready-first row is measured again after the training rows and every
+fraction is against the mean of the two, since a shared machine's speed drifts.
 ``ppo-joint`` and ``ipg-joint`` are PPO and IPG with ``agent.joint_step=true`` (one Adam step
 per minibatch on the summed actor and baseline losses, as Stable-Baselines3 takes, instead of
 the original's two).
@@ -128,21 +129,27 @@ def main() -> None:
         "ready-first": vector_rate(env_id, args.envs, "pool", args.seconds),
         "ready-first in seasons": season_rate(env_id, args.envs, args.season_steps, args.seconds),
     }
-    rows = [(f"bare env, {name}", rate, rate / bare["ready-first"], "", "", "")
-            for name, rate in bare.items()]  # fmt: skip
     steps = args.season_steps * args.envs
+    trained = []
     for algo in algos:
         rate, update, compile_s = training_rate(
             algo, env_id, args.envs, args.season_steps, args.seasons
         )
         rest = steps / (steps / rate - update)  # steps/s while not updating: stepping, acting
-        rows.append((f"{algo} training", rate, rate / bare["ready-first"], f"{update:.1f}",
-                     f"{rest:.2f}", f"{compile_s:.1f}"))  # fmt: skip
-    print("| what | env steps/s | fraction of bare ready-first | update s per season | "
-          "steps/s outside the update | compile s in the season |\n"
+        trained.append((f"{algo} training", rate, f"{update:.1f}", f"{rest:.2f}",
+                        f"{compile_s:.1f}"))  # fmt: skip
+    # The machine's speed can drift between the bare rows and the training rows, so the
+    # ready-first row is measured again after them and the fractions use the mean of both.
+    bare["ready-first, again after the training"] = vector_rate(
+        env_id, args.envs, "pool", args.seconds
+    )
+    limit = (bare["ready-first"] + bare["ready-first, again after the training"]) / 2
+    rows = [(f"bare env, {name}", rate, "", "", "") for name, rate in bare.items()] + trained
+    print("| what | env steps/s | fraction of bare ready-first (mean of both) | update s per "
+          "season | steps/s outside the update | compile s in the season |\n"
           "|---|---|---|---|---|---|")  # fmt: skip
-    for name, rate, fraction, update, rest, compile_s in rows:
-        print(f"| {name} | {rate:.2f} | {fraction:.2f} | {update} | {rest} | {compile_s} |")
+    for name, rate, update, rest, compile_s in rows:
+        print(f"| {name} | {rate:.2f} | {rate / limit:.2f} | {update} | {rest} | {compile_s} |")
     print(f"\n(measured in {time.perf_counter() - start:.0f} s)")
 
 
