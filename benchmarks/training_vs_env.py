@@ -14,7 +14,9 @@ ready-first row. The ready-first row is measured again after the training rows a
 fraction is against the mean of the two, since a shared machine's speed drifts.
 ``ppo-joint`` and ``ipg-joint`` are PPO and IPG with ``agent.joint_step=true`` (one Adam step
 per minibatch on the summed actor and baseline losses, as Stable-Baselines3 takes, instead of
-the original's two).
+the original's two). Each training row has a second row with validation included: the env
+steps of training and of ``--eval-episodes`` validation episodes (the deterministic policy,
+ready-first) over the season's whole time.
 
     python benchmarks/training_vs_env.py --env kuka --envs 2              # ~30 min on 2 cores
     python benchmarks/training_vs_env.py --env racecar --envs 2 --season-steps 256
@@ -43,25 +45,34 @@ ALGOS = ("ppo", "ppo-joint", "ipg", "ipg-joint", "sac")
 
 
 def train_jaxvis(
-    algo: str, env: str, envs: int, season_steps: int, seasons: int, sets: tuple[str, ...] = ()
+    algo: str,
+    env: str,
+    envs: int,
+    season_steps: int,
+    seasons: int,
+    sets: tuple[str, ...] = (),
+    compile_cache: Path | None = None,
+    eval_episodes: int = 1,
 ) -> tuple[float, list[dict[str, str]]]:
     """Trains 1 seed on ``envs`` sub-envs for ``seasons`` seasons of ``season_steps`` steps per
-    sub-env (one validation episode a season, one checkpoint at the end), with ``sets``
-    applied as run.py's ``--set``; returns (wall seconds of the whole run, metrics rows)."""
+    sub-env (``eval_episodes`` validation episodes a season, one checkpoint at the end), with
+    ``sets`` applied as run.py's ``--set`` and JAX's persistent cache in ``compile_cache``
+    (None: off, every program compiled); returns (wall seconds of the whole run, metrics
+    rows)."""
     options = {
         "algo": algo,
         "env": env,
         "envs_per_seed": envs,
         "season_steps": season_steps * envs,
         "seasons": seasons,
-        "eval_episodes": 1,
+        "eval_episodes": eval_episodes,
         "checkpoint_every": seasons,
         "set": list(sets),
     }
     config = build_run_config(options)
     with tempfile.TemporaryDirectory() as run_dir:
         start = time.perf_counter()
-        code = run_training(config, Path(run_dir), resume=False)
+        code = run_training(config, Path(run_dir), resume=False, compile_cache=compile_cache)
         wall = time.perf_counter() - start
         if code != 0:
             raise RuntimeError(f"{algo} training exited {code}")
@@ -93,17 +104,26 @@ def season_rate(env_id: str, envs: int, season_steps: int, seconds: float) -> fl
 
 
 def training_rate(
-    algo: str, env: str, envs: int, season_steps: int, seasons: int
-) -> tuple[float, float, float]:
-    """The trainer's ``steps_per_s``, ``update_s`` (seconds of gradient updates) and
-    ``compile_s`` (seconds of XLA compilation) in its last season (1 seed, ``envs``
-    sub-envs); ``algo`` is ``sac``, ``ppo``, ``ipg``, or ``ppo-joint``/``ipg-joint`` (module
-    docstring)."""
+    algo: str, env: str, envs: int, season_steps: int, seasons: int, eval_episodes: int
+) -> dict[str, float]:
+    """The trainer's last season (1 seed, ``envs`` sub-envs): ``rate`` its ``steps_per_s``
+    (collection and update), ``update`` its ``update_s`` (seconds of gradient updates),
+    ``compile`` its ``compile_s`` (seconds of XLA compilation), and ``with_validation`` the
+    env steps of training and of its ``eval_episodes`` validation episodes over the season's
+    whole time (the ``wall_time`` difference: collection, update and validation). ``algo`` is
+    ``sac``, ``ppo``, ``ipg``, or ``ppo-joint``/``ipg-joint`` (module docstring)."""
     name, _, variant = algo.partition("-")
     sets = ("agent.joint_step=true",) if variant == "joint" else ()
-    _, rows = train_jaxvis(name, env, envs, season_steps, seasons, sets)
-    last = rows[-1]
-    return float(last["steps_per_s"]), float(last["update_s"]), float(last["compile_s"])
+    _, rows = train_jaxvis(name, env, envs, season_steps, seasons, sets, None, eval_episodes)
+    last, before = rows[-1], rows[-2]
+    val_steps = eval_episodes * float(last["val_episode_length"])
+    season_s = float(last["wall_time"]) - float(before["wall_time"])
+    return {
+        "rate": float(last["steps_per_s"]),
+        "update": float(last["update_s"]),
+        "compile": float(last["compile_s"]),
+        "with_validation": (season_steps * envs + val_steps) / season_s,
+    }
 
 
 def main() -> None:
@@ -114,6 +134,8 @@ def main() -> None:
     parser.add_argument("--seasons", type=int, default=2, help="seasons per algorithm (>= 2)")
     parser.add_argument("--seconds", type=float, default=120.0, help="bare-env timing window")
     parser.add_argument("--algos", default=",".join(ALGOS), help="comma-separated algorithms")
+    parser.add_argument("--eval-episodes", type=int, default=10,
+                        help="validation episodes a season (the headline: 10)")  # fmt: skip
     args = parser.parse_args()
     algos = args.algos.split(",")
     unknown = [algo for algo in algos if algo not in ALGOS]
@@ -132,12 +154,14 @@ def main() -> None:
     steps = args.season_steps * args.envs
     trained = []
     for algo in algos:
-        rate, update, compile_s = training_rate(
-            algo, env_id, args.envs, args.season_steps, args.seasons
+        t = training_rate(
+            algo, env_id, args.envs, args.season_steps, args.seasons, args.eval_episodes
         )
-        rest = steps / (steps / rate - update)  # steps/s while not updating: stepping, acting
-        trained.append((f"{algo} training", rate, f"{update:.1f}", f"{rest:.2f}",
-                        f"{compile_s:.1f}"))  # fmt: skip
+        rest = steps / (steps / t["rate"] - t["update"])  # steps/s while not updating
+        trained.append((f"{algo} training", t["rate"], f"{t['update']:.1f}", f"{rest:.2f}",
+                        f"{t['compile']:.1f}"))  # fmt: skip
+        trained.append((f"{algo} training and {args.eval_episodes} validation episodes",
+                        t["with_validation"], "", "", ""))  # fmt: skip
     # The machine's speed can drift between the bare rows and the training rows, so the
     # ready-first row is measured again after them and the fractions use the mean of both.
     bare["ready-first, again after the training"] = vector_rate(

@@ -42,6 +42,7 @@ import functools
 import os
 import platform
 import time
+from pathlib import Path
 
 import gymnasium
 import jax
@@ -177,17 +178,28 @@ def jaxvis_updates(algo: str, row: dict[str, str]) -> int | str:
 
 
 def compare(
-    env_id: str, algo: str, envs: int, steps: int, jaxvis_envs: int
+    env_id: str, algo: str, envs: int, steps: int, jaxvis_envs: int, cache: Path | None
 ) -> dict[str, float | int | str]:
-    """Alternately: jaxvis (1 season of ``steps`` env steps on ``jaxvis_envs`` sub-envs),
-    then SB3 on the same work on ``envs``."""
+    """Alternately: jaxvis (1 season of ``steps`` env steps on ``jaxvis_envs`` sub-envs, JAX's
+    persistent compilation cache in ``cache`` or off), then SB3 on the same work on ``envs``."""
     base = "sac" if algo in SAC_SCHEDULES else "ppo"
     sets = jaxvis_sets(algo)
-    ours, rows = train_jaxvis(base, env_id, jaxvis_envs, steps // jaxvis_envs, 1, sets)
+    ours, rows = train_jaxvis(base, env_id, jaxvis_envs, steps // jaxvis_envs, 1, sets, cache)
     theirs, updates = train_sb3(algo, env_id, envs, steps)
-    rate = float(rows[-1]["steps_per_s"])
-    return {"jaxvis": ours, "sb3": theirs, "jaxvis_train_rate": rate, "sb3_updates": updates,
-            "jaxvis_updates": jaxvis_updates(algo, rows[-1])}  # fmt: skip
+    last = rows[-1]
+    compiled = f"{float(last['compile_s']):.1f} ({last['cache_hits']})"
+    return {"jaxvis": ours, "sb3": theirs, "jaxvis_train_rate": float(last["steps_per_s"]),
+            "sb3_updates": updates, "jaxvis_updates": jaxvis_updates(algo, last),
+            "jaxvis_compile": compiled}  # fmt: skip
+
+
+def cache_state(cache: Path | None) -> str:
+    """How warm the jaxvis side starts: off (cold, every program compiled), or the number
+    of programs already in ``cache`` (0: cold, filling it for the next run)."""
+    if cache is None:
+        return "off (cold: every program compiled)"
+    held = len(list(cache.glob("*-cache")))  # one file per program
+    return f"{cache}, {held} programs in it before the first jaxvis run"
 
 
 def learner_row(algo: str, env, rng: np.random.Generator, reps: int) -> tuple[float, float, float]:
@@ -264,6 +276,10 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1024, help="env steps per run")
     parser.add_argument("--learner-only", action="store_true", help="only the learner table")
     parser.add_argument("--reps", type=int, default=3, help="learner-only repetitions")
+    parser.add_argument("--compile-cache", type=Path, default=None, metavar="DIR",
+                        help="JAX's persistent compilation cache for the jaxvis runs (default "
+                        "off: cold; run twice with the same DIR for a warm second run, as "
+                        "run.py's default cache gives a user's second run)")  # fmt: skip
     args = parser.parse_args()
     print(f"# {platform.machine()}, {os.cpu_count()} cores; jax {jax.__version__} "
           f"({jax.default_backend()}), torch {torch.__version__} ({torch.get_num_threads()} "
@@ -289,19 +305,19 @@ def main() -> None:
     env_id = ENV_ALIASES.get(args.env, args.env)
     jaxvis_envs = args.jaxvis_envs or args.envs
     print(f"{env_id}, jaxvis {jaxvis_envs} envs, SB3 {args.envs}, {args.steps} env steps per "
-          "run\n")  # fmt: skip
+          f"run; jaxvis compile cache: {cache_state(args.compile_cache)}\n")  # fmt: skip
     print(
         "| algo | jaxvis wall (s) | SB3 wall (s) | jaxvis steps/s | SB3 steps/s | "
         "jaxvis / SB3 wall | jaxvis training steps/s (no compile, no validation) | "
-        "jaxvis updates | SB3 updates |"
+        "jaxvis compile s in its season (cache hits) | jaxvis updates | SB3 updates |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for algo in algos:
-        t = compare(env_id, algo, args.envs, args.steps, jaxvis_envs)
+        t = compare(env_id, algo, args.envs, args.steps, jaxvis_envs, args.compile_cache)
         print(f"| {algo} | {t['jaxvis']:.0f} | {t['sb3']:.0f} | {args.steps / t['jaxvis']:.2f} | "
               f"{args.steps / t['sb3']:.2f} | {t['jaxvis'] / t['sb3']:.2f} | "
-              f"{t['jaxvis_train_rate']:.2f} | {t['jaxvis_updates']} | {t['sb3_updates']} |",
-              flush=True)  # fmt: skip
+              f"{t['jaxvis_train_rate']:.2f} | {t['jaxvis_compile']} | "
+              f"{t['jaxvis_updates']} | {t['sb3_updates']} |", flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":
