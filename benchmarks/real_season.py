@@ -35,6 +35,7 @@ from pathlib import Path
 
 import jax
 from env_throughput import vector_rate
+from training_vs_env import season_split
 
 from jaxvis.training.config import ENV_ALIASES, RunConfig, auto_envs_per_seed
 
@@ -50,25 +51,6 @@ def user_run(args: argparse.Namespace, out: Path) -> tuple[dict, list[dict[str, 
     config = json.loads((out / "config.json").read_text())
     with open(out / "metrics.csv", newline="") as handle:
         return config, list(csv.DictReader(handle))
-
-
-def season_split(
-    rows: list[dict[str, str]], season_steps: int, eval_episodes: int
-) -> list[dict[str, float]]:
-    """Per season: collect, update and validate seconds, its total, and its env steps
-    (training and validation), from the trainer's metrics rows (module docstring)."""
-    split, wall_before = [], 0.0
-    for row in rows:
-        wall = float(row["wall_time"])
-        update = float(row["update_s"])
-        train = season_steps / float(row["steps_per_s"])
-        val_steps = eval_episodes * float(row["val_episode_length"])
-        split.append({
-            "collect": train - update, "update": update, "validate": wall - wall_before - train,
-            "total": wall - wall_before, "steps": season_steps + val_steps,
-        })  # fmt: skip
-        wall_before = wall
-    return split
 
 
 def main() -> None:

@@ -103,6 +103,27 @@ def season_rate(env_id: str, envs: int, season_steps: int, seconds: float) -> fl
         env.close()
 
 
+def season_split(
+    rows: list[dict[str, str]], season_steps: int, eval_episodes: int
+) -> list[dict[str, float]]:
+    """Per season, from the trainer's metrics rows (``season_steps`` over all sub-envs):
+    collect s ``season_steps / steps_per_s - update_s``, update s, validate s (the rest of
+    the season's ``wall_time`` increase), their total, and the env steps of training and
+    validation (``eval_episodes x val_episode_length``)."""
+    split, wall_before = [], 0.0
+    for row in rows:
+        wall = float(row["wall_time"])
+        update = float(row["update_s"])
+        train = season_steps / float(row["steps_per_s"])
+        val_steps = eval_episodes * float(row["val_episode_length"])
+        split.append({
+            "collect": train - update, "update": update, "validate": wall - wall_before - train,
+            "total": wall - wall_before, "steps": season_steps + val_steps,
+        })  # fmt: skip
+        wall_before = wall
+    return split
+
+
 def training_rate(
     algo: str, env: str, envs: int, season_steps: int, seasons: int, eval_episodes: int
 ) -> dict[str, float]:
@@ -115,14 +136,12 @@ def training_rate(
     name, _, variant = algo.partition("-")
     sets = ("agent.joint_step=true",) if variant == "joint" else ()
     _, rows = train_jaxvis(name, env, envs, season_steps, seasons, sets, None, eval_episodes)
-    last, before = rows[-1], rows[-2]
-    val_steps = eval_episodes * float(last["val_episode_length"])
-    season_s = float(last["wall_time"]) - float(before["wall_time"])
+    last, split = rows[-1], season_split(rows, season_steps * envs, eval_episodes)[-1]
     return {
         "rate": float(last["steps_per_s"]),
         "update": float(last["update_s"]),
         "compile": float(last["compile_s"]),
-        "with_validation": (season_steps * envs + val_steps) / season_s,
+        "with_validation": split["steps"] / split["total"],
     }
 
 
