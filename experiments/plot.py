@@ -18,7 +18,8 @@ Writes into ``--out``:
   env steps per seed, one line per method (the mean over seeds) with its 95 % band, on one
   shared y-axis: "success rate" on the success envs (Kuka, ImageReach), else "return". Runs of
   algo ``random`` or ``zero`` and the ``--chance`` runs are dashed grey horizontal lines at their
-  mean over seeds and seasons (the chance level).
+  chance level, their score over all their episodes, training and validation pooled (on the
+  score panels only: not on a ``--metric`` that is no score).
 - ``final.png``: per method the two final scores, point and 95 % interval: the last season's
   ``mean_season_score`` (training) and the mean ``val_score`` of the last ``--last`` seasons.
 - ``table.md`` (printed too): a caption (env, seeds per method, season length, seasons,
@@ -72,7 +73,9 @@ from jaxvis.training.curves import read_curves
 TRAIN = "train_cumulative"  # the last season's mean_season_score, per seed
 CUMULATIVE = "mean_season_score"
 VALIDATION = "val_score"
-COLUMNS = (CUMULATIVE, VALIDATION)  # read from every run, beside --metric
+SEASON, EPISODES = "season_score", "episodes"  # a chance line pools its episodes from these
+SCORES = (CUMULATIVE, SEASON, VALIDATION, "mean_val_score")  # the panels a chance line is on
+COLUMNS = (CUMULATIVE, VALIDATION, SEASON, EPISODES)  # read from every run, beside --metric
 SUCCESS_ENVS = ("jaxvis/KukaDiverseObject", "jaxvis/ImageReach")  # score = success rate
 CONFIDENCE = 0.95
 POWER = 0.8
@@ -351,10 +354,26 @@ def season_band(values: np.ndarray, reps: int) -> tuple[np.ndarray, np.ndarray, 
     return stats.season_band(values, reps, CONFIDENCE, rule="mean_interval")
 
 
-def chance_level(method: Method, column: str) -> float:
-    """The mean of ``column`` over all seeds and seasons with a score."""
-    values = method.curves[column]
-    return float(values[np.isfinite(values)].mean())
+def chance_level(method: Method) -> tuple[float, int]:
+    """A chance method's score over all its episodes, training and validation pooled, and
+    how many episodes that is: ``sum_e score_e / E``.
+
+    A chance policy does not learn and validates on its training env, so every episode it
+    runs is a draw from one distribution, and one level serves both panels. Each episode
+    counts once: season ``s``'s ``season_score`` weighs the episodes it finished (the
+    ``episodes`` column's increase), each ``val_score`` the run's ``eval_episodes``. A mean
+    of the cumulative ``mean_season_score`` would instead weigh the first seasons' few
+    episodes most, and either panel's episodes alone can be few (the Kuka chance runs
+    under ``docs/runs/chance/`` finished 64 training episodes and 1000 validation ones).
+    """
+    finished = np.diff(method.curves[EPISODES], axis=1, prepend=0.0)  # [n, seasons]
+    train_ok, val_ok = (np.isfinite(method.curves[c]) for c in (SEASON, VALIDATION))
+    train_n = np.where(train_ok, finished, 0.0)
+    val_n = np.where(val_ok, float(method.config.eval_episodes), 0.0)
+    total = np.where(train_ok, method.curves[SEASON] * train_n, 0.0).sum()
+    total += np.where(val_ok, method.curves[VALIDATION] * val_n, 0.0).sum()
+    episodes = int(round(train_n.sum() + val_n.sum()))
+    return (total / episodes if episodes else np.nan), episodes
 
 
 def pooled_sd(x: np.ndarray, y: np.ndarray) -> float:
@@ -649,19 +668,19 @@ def new_figure(size: tuple[float, float], text: str, sharex: bool = False):
     return figure, axes
 
 
-def draw_chance(ax, chance: list[Method], column: str, vertical: bool = False) -> None:
-    """Each chance method as a dashed grey line at its mean of ``column``."""
+def draw_chance(ax, chance: list[Method], vertical: bool = False) -> None:
+    """Each chance method as a dashed grey line at its ``chance_level``."""
     line = ax.axvline if vertical else ax.axhline
     for i, method in enumerate(chance):
         grey = f"{0.3 + 0.2 * (i % 3):.1f}"
-        level = chance_level(method, column)
+        level, episodes = chance_level(method)
         line(
             level,
             color=grey,
             linestyle="--",
             linewidth=1.4,
             zorder=1,
-            label=f"{method.label} (chance, {level:.2f})",
+            label=f"{method.label} (chance, {level:.2f} over {episodes} episodes)",
         )
 
 
@@ -725,7 +744,8 @@ def plot_curves(
     season = distinct(method.config.season_steps for method in methods)
     for ax, (column, title) in zip(axes, panels, strict=True):
         ends = {int(x) for i, m in enumerate(curves) for x in draw_curve(ax, i, m, column, reps)}
-        draw_chance(ax, chance, column)
+        if column in SCORES:
+            draw_chance(ax, chance)
         ax.set(title=title, xlabel=f"env steps per seed (season = {season} steps)")
         if len(ends) <= MAX_TICKS:
             ax.set_xticks(sorted(ends))
@@ -780,10 +800,10 @@ def plot_final(
     seasons = methods[0].curves[VALIDATION].shape[1]
     last = min(int(val_metric.removeprefix("val_last")), seasons)
     panels = (
-        (TRAIN, CUMULATIVE, "training: last season's mean_season_score"),
-        (val_metric, VALIDATION, f"validation: mean of the last {last} seasons"),
+        (TRAIN, "training: last season's mean_season_score"),
+        (val_metric, f"validation: mean of the last {last} seasons"),
     )
-    for ax, (metric, column, title) in zip(axes, panels, strict=True):
+    for ax, (metric, title) in zip(axes, panels, strict=True):
         for row, i in enumerate(rows):
             draw_final(ax, row, finals[metric][i])
         if metric == TRAIN:
@@ -791,7 +811,7 @@ def plot_final(
                      if methods[i].label in reported]  # fmt: skip
             for n, (row, mark) in enumerate(marks):
                 draw_reported(ax, mark.value, row, row, None if n else "reported (hollow)")
-        draw_chance(ax, chance, column, vertical=True)
+        draw_chance(ax, chance, vertical=True)
         ax.set_title(title, fontsize=10)
         ax.set_xlabel(score_name(methods))
         ax.grid(alpha=0.3, axis="x")

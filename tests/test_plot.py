@@ -219,10 +219,18 @@ def test_a_random_run_is_a_chance_line_and_a_table_row(two_methods, tmp_path, ca
     assert plot.read_run(chance, plot.COLUMNS).config.algo in plot.CHANCE_ALGOS
 
 
-def test_chance_level_season_band_and_default_label():
-    curves = {"val_score": np.array([[0.2, np.nan, 0.4], [0.4, 0.6, np.nan]])}
-    method = plot.Method("random", None, [0, 1], curves)
-    assert plot.chance_level(method, "val_score") == pytest.approx(0.4)
+def test_chance_level_pools_every_episode_once_and_season_band_and_default_label():
+    curves = {
+        "episodes": np.array([[2.0, 6.0, 6.0], [4.0, 4.0, 7.0]]),  # cumulative per seed
+        "season_score": np.array([[0.5, 0.25, np.nan], [0.0, np.nan, 1.0]]),
+        "mean_season_score": np.array([[0.5, 0.3, 0.3], [0.0, 0.0, 0.4]]),
+        "val_score": np.array([[0.2, np.nan, 0.4], [0.4, 0.6, np.nan]]),
+    }
+    method = plot.Method("random", types.SimpleNamespace(eval_episodes=5), [0, 1], curves)
+    # training: 0.5 x 2 + 0.25 x 4 + 0.0 x 4 + 1.0 x 3 over 13 episodes (the seasons without
+    # a finished episode weigh nothing); validation: (0.2 + 0.4 + 0.4 + 0.6) x 5 over 20
+    level, episodes = plot.chance_level(method)
+    assert episodes == 33 and level == pytest.approx((5.0 + 8.0) / 33)
     mean, low, high = plot.season_band(curves["val_score"], reps=10)
     np.testing.assert_allclose(mean, [0.3, 0.6, 0.4])
     expected = stats.mean_interval([0.2, 0.4])
