@@ -211,6 +211,17 @@ def test_metric_chooses_the_training_panel_and_chance_runs_are_lines(two_methods
     assert "no_such_column" in err
 
 
+def test_a_chance_line_is_drawn_on_score_panels_only(two_methods, tmp_path, capsys, monkeypatch):
+    chance = make_run(tmp_path / "random", noisy(0.1, 2), algo="random")
+    drawn = []
+    monkeypatch.setattr(plot, "draw_chance", lambda _ax, _c, vertical=False: drawn.append(vertical))
+    for metric in ("season_score", "episodes"):  # a score, then a count: no chance line there
+        args = [*two_methods, "--chance", chance, "--metric", metric, "--out", tmp_path / metric]
+        assert run_plot(args, capsys)[0] == 0
+    # curves: both panels, then the validation panel alone; final.png: both panels each time
+    assert drawn == [False, False, True, True, False, True, True]
+
+
 def test_a_random_run_is_a_chance_line_and_a_table_row(two_methods, tmp_path, capsys):
     chance = make_run(tmp_path / "random", noisy(0.1, 2), algo="random")
     assert run_plot([*two_methods, chance, "--out", tmp_path / "plots"], capsys)[0] == 0
