@@ -23,9 +23,11 @@ from jaxvis.training.config import CHANCE_ALGOS, method_key, read_config, write_
 from jaxvis.training.sweep import (
     CLAIMS_FILENAME,
     SweepBook,
+    block_name,
     block_status,
     expand,
     load_sweep,
+    method_dir,
     plan,
     run_point,
 )
@@ -129,6 +131,19 @@ def test_the_paper_files_list_26_distinct_configurations_in_32_points():
     paper = [path for path in CONFIGS if path.stem not in studies]
     keys = [method_key(p.config) for path in paper for p in load_sweep(path).points]
     assert (len(keys), len(set(keys))) == (32, 26)  # the store runs each of the 26 once
+
+
+def test_set_seed_runs_one_block_that_pools_with_the_full_sweeps(tmp_path):
+    """``--set seed=K --seeds 1`` (README, "A study in time-boxed chunks") names exactly the
+    block ``seeds-K-K`` of the full sweep: the same config and the same store directory."""
+    path = ROOT / "experiments" / "configs" / "kuka_headline.yaml"
+    full = {p.name: p for p in load_sweep(path).points}
+    for point in load_sweep(path, {"seeds": 1, "set": {"seed": 3}}).points:
+        (block,) = point.blocks()
+        assert block_name(block) == "seeds-3-3"
+        assert block == full[point.name].blocks()[3]
+        store = tmp_path / "store"
+        assert method_dir(store, point) == method_dir(store, full[point.name])
 
 
 def test_grid_crosses_points_in_order_and_later_layers_win():
