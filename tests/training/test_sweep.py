@@ -138,11 +138,11 @@ def test_set_seed_runs_one_block_that_pools_with_the_full_sweeps(tmp_path):
     block ``seeds-K-K`` of the full sweep: the same config and the same store directory."""
     path = ROOT / "experiments" / "configs" / "kuka_headline.yaml"
     full = {p.name: p for p in load_sweep(path).points}
+    store = tmp_path / "store"
     for point in load_sweep(path, {"seeds": 1, "set": {"seed": 3}}).points:
         (block,) = point.blocks()
         assert block_name(block) == "seeds-3-3"
         assert block == full[point.name].blocks()[3]
-        store = tmp_path / "store"
         assert method_dir(store, point) == method_dir(store, full[point.name])
 
 
