@@ -2,7 +2,8 @@
 
     python experiments/plot.py RUN_DIR... --out plots/ [--labels A,B,...] [--last 5] \
         [--metric mean_season_score] [--chance RANDOM_RUN_DIR] \
-        [--claims experiments/claims.yaml] [--reps 2000] [--reported LABEL=VALUE@SEASON ...]
+        [--claims experiments/claims.yaml] [--reps 2000] [--reported LABEL=VALUE@SEASON ...] \
+        [--diagnostics COLUMN,COLUMN,...]
 
 Run directories whose configs have equal ``method_key`` s (they differ only in ``seed``,
 ``seeds``, ``seasons``, ``workers``, ``checkpoint_every`` or ``seed_path``) are pooled into one
@@ -25,6 +26,13 @@ Writes into ``--out``:
 - ``table.md`` (printed too): a caption (env, seeds per method, season length, seasons,
   validation episodes, interval method), then per method n, seasons and both final scores as
   mean and 95 % interval.
+- ``seeds.md`` (printed too): the same caption, then a row per method and seed: its training
+  cumulative and final validation score and, for each ``--diagnostics`` column of
+  ``metrics.csv`` (e.g. ``actor/entropy,actor/approx_kl,her/relabel_reward_rate``), the
+  column's mean over the first ``--last`` seasons and over the last ``--last`` seasons,
+  ``first -> last`` (a season without a value is left out; a blank cell: that run does not
+  log the column). Differences between seeds of a method, and how each seed's update
+  changed as it learned, read from this table.
 - ``claims.md`` (with ``--claims FILE``, printed too): for each claim of the file (an ordered
   pair of methods, e.g. ``experiments/claims.yaml``) the difference of means ``better - worse``
   with its 95 % Welch interval, P(better > worse) with a stratified-bootstrap interval, the
@@ -49,6 +57,7 @@ Needs the ``plot`` extra (matplotlib).
 from __future__ import annotations
 
 import argparse
+import csv
 import re
 import sys
 import textwrap
@@ -166,14 +175,26 @@ class Comparison(NamedTuple):
 # ---------------------------------------------------------------------------- reading, pooling
 
 
-def read_run(run_dir: Path, columns: Iterable[str]) -> RunDir:
-    """``run_dir``'s config and ``metrics.csv`` columns, seeds numbered globally.
+def header_columns(run_dir: Path) -> list[str]:
+    """The column names of ``run_dir/metrics.csv`` (none for an empty file)."""
+    with open(run_dir / "metrics.csv", newline="") as handle:
+        return next(csv.reader(handle), [])
+
+
+def read_run(run_dir: Path, columns: Iterable[str], optional: Iterable[str] = ()) -> RunDir:
+    """``run_dir``'s config and ``metrics.csv`` columns, seeds numbered globally; each
+    ``optional`` column the file lacks is all NaN (a diagnostic that algorithm does not log).
 
     Raises:
         ValueError: an unreadable config or a ``metrics.csv`` without rows or ``columns``.
     """
     config = read_config(run_dir)
-    local, curves = read_curves(run_dir, tuple(dict.fromkeys(columns)))
+    columns, optional = tuple(columns), tuple(optional)
+    present = set(header_columns(run_dir))
+    found = [column for column in optional if column in present]
+    local, curves = read_curves(run_dir, tuple(dict.fromkeys(columns + tuple(found))))
+    shape = curves[columns[0]].shape
+    curves |= {column: np.full(shape, np.nan) for column in optional if column not in curves}
     return RunDir(run_dir, config, [config.seed + seed for seed in local], curves)
 
 
@@ -269,14 +290,19 @@ def run_dirs_in(path: Path) -> list[Path]:
 
 
 def load_methods(
-    dirs: list[Path], columns: tuple[str, ...], labels: list[str] | None, what: str
+    dirs: list[Path],
+    columns: tuple[str, ...],
+    labels: list[str] | None,
+    what: str,
+    optional: tuple[str, ...] = (),
 ) -> list[Method]:
     """The methods of ``dirs`` (pooled, cut to a common prefix), labelled ``labels`` (one per
-    method) or by default.
+    method) or by default, with ``columns`` from every run and ``optional`` ones where a run
+    has them (NaN elsewhere).
 
     Raises:
         ValueError: a directory that is no run directory, duplicate global seeds within a
-            method, or a wrong number of ``labels``.
+            method, a wrong number of ``labels``, or an ``optional`` column no run has.
     """
     dirs = [block for run_dir in dirs for block in run_dirs_in(run_dir)]
     for run_dir in dirs:
@@ -285,7 +311,15 @@ def load_methods(
                 raise ValueError(f"{str(run_dir)!r} is not a run directory: no {filename}")
     if not dirs:
         return []
-    groups = group_by_method(common_prefix([read_run(d, columns) for d in dirs], what))
+    available = {column for run_dir in dirs for column in header_columns(run_dir)}
+    for column in optional:
+        if column not in available:
+            raise ValueError(
+                f"--diagnostics column {column!r} is in no run's metrics.csv; allowed:"
+                f" {', '.join(sorted(available - {'seed', 'season'}))}"
+            )
+    runs = [read_run(run_dir, columns, optional) for run_dir in dirs]
+    groups = group_by_method(common_prefix(runs, what))
     labels = labels or method_labels(groups)
     if len(labels) != len(groups):
         raise ValueError(
@@ -474,6 +508,53 @@ def results_table(
         if reported:
             cells.append(reported_cell(reported.get(method.label)))
         lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def finite_mean(values: np.ndarray) -> float:
+    """The mean of the finite entries of ``values`` (NaN when there are none)."""
+    kept = values[np.isfinite(values)]
+    return float(kept.mean()) if kept.size else np.nan
+
+
+def diagnostic_text(value: float) -> str:
+    """3 decimals below 10 (KL, entropy, rates), 1 from there on (seconds); nan as n/a."""
+    if np.isnan(value):
+        return "n/a"
+    return f"{value:.3f}" if abs(value) < 10 else f"{value:.1f}"
+
+
+def trend_cell(values: np.ndarray, last: int) -> str:
+    """``[seasons]`` -> ``"a -> b"``: the mean over the first ``last`` seasons and over the
+    last ``last``; blank without a value in either."""
+    first, final = finite_mean(values[:last]), finite_mean(values[-last:])
+    if np.isnan(first) and np.isnan(final):
+        return ""
+    return f"{diagnostic_text(first)} -> {diagnostic_text(final)}"
+
+
+def seeds_table(methods: list[Method], diagnostics: tuple[str, ...], last: int) -> list[str]:
+    """Markdown lines: a row per method and seed with its training cumulative (the last
+    season's ``mean_season_score``), its final validation (the mean ``val_score`` of the last
+    ``last`` seasons) and a ``trend_cell`` per ``diagnostics`` column."""
+    lines = [
+        f"Per seed: train cumulative = the last season's `{CUMULATIVE}`; final val = the mean"
+        f" `{VALIDATION}` of the last {last} seasons; a diagnostic column reads `a -> b`: its"
+        f" mean over the first {last} seasons -> over the last {last} (seasons without a value"
+        " left out; blank: the run does not log it).",
+        "",
+        "| method | seed | train cumulative | final val |"
+        + "".join(f" {column} |" for column in diagnostics),
+        "|---|---|---|---|" + "---|" * len(diagnostics),
+    ]
+    for method in methods:
+        for row, seed in enumerate(method.seeds):
+            train = finite_mean(method.curves[CUMULATIVE][row, -1:])
+            val = finite_mean(method.curves[VALIDATION][row, -last:])
+            cells = [method.label, str(seed)]
+            cells += ["n/a" if np.isnan(x) else f"{x:.3f}" for x in (train, val)]
+            cells += [trend_cell(method.curves[column][row], last) for column in diagnostics]
+            lines.append("| " + " | ".join(cells) + " |")
     return lines
 
 
@@ -857,15 +938,25 @@ def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, list[Method]
         metavar="LABEL=VALUE@SEASON",
         help="a paper's score of a method at a season's end, e.g. ipg=0.49@35 (repeatable)",
     )
+    parser.add_argument(
+        "--diagnostics",
+        default="",
+        metavar="COLUMN,...",
+        help="metrics.csv columns whose first and last seasons seeds.md gives per seed",
+    )
     args = parser.parse_args(argv)
     for name in ("last", "reps"):
         if getattr(args, name) < 1:
             parser.error(f"--{name}={getattr(args, name)} is not allowed; allowed: int >= 1")
     columns = (args.metric, *COLUMNS)
     labels = args.labels.split(",") if args.labels else None
+    args.diagnostics = tuple(args.diagnostics.split(",")) if args.diagnostics else ()
+    if "" in args.diagnostics:
+        parser.error(f"--diagnostics={','.join(args.diagnostics)} is not allowed; allowed:"
+                     " comma-separated metrics.csv columns without empty names")  # fmt: skip
     try:
         args.claims = read_claims(args.claims) if args.claims else None
-        methods = load_methods(args.runs, columns, labels, "runs")
+        methods = load_methods(args.runs, columns, labels, "runs", args.diagnostics)
         chance = load_methods(args.chance, columns, None, "--chance runs")
         args.reported = read_reported(args.reported, methods)
     except ValueError as error:
@@ -916,11 +1007,13 @@ def main(argv: list[str] | None = None) -> int:
     curves, final = args.out / "curves.png", args.out / "final.png"
     plot_curves(methods, chance, args.metric, text, curves, args.reps, args.reported)
     plot_final(methods, chance, finals, val_metric, text, final, args.reported)
-    written = ["curves.png", "final.png", "table.md"]
+    written = ["curves.png", "final.png", "table.md", "seeds.md"]
     write_and_print(
         args.out / "table.md",
         ["# Results", "", text, ""] + results_table(methods, finals, val_metric, args.reported),
     )
+    per_seed = seeds_table(methods, args.diagnostics, args.last)
+    write_and_print(args.out / "seeds.md", ["# Per seed", "", text, ""] + per_seed)
     if args.claims:
         lines = ["# Claims", "", text, ""] + claims_table(args.claims, methods, args.reps)
         write_and_print(args.out / "claims.md", lines)

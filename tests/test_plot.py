@@ -157,6 +157,48 @@ def test_two_seed_blocks_pool_into_the_numbers_of_one_run(tmp_path, capsys):
     assert (tmp_path / "point-plots" / "table.md").read_text() == pooled
 
 
+def add_column(run_dir: Path, name: str, values) -> None:
+    """Appends column ``name`` to ``run_dir/metrics.csv``, ``values[seed][season]``."""
+    header, *rows = (run_dir / "metrics.csv").read_text().splitlines()
+    cells = [v for seed in values for v in seed]  # make_run writes seed-major rows
+    lines = [f"{header},{name}"] + [f"{row},{v}" for row, v in zip(rows, cells, strict=True)]
+    (run_dir / "metrics.csv").write_text("\n".join(lines) + "\n")
+
+
+def test_seeds_table_gives_each_seeds_scores_and_its_diagnostics_first_and_last(tmp_path, capsys):
+    scores = [[0.1, 0.2, 0.3, 0.4, 0.5, 0.6], [0.2, 0.2, 0.2, 0.2, 0.2, 0.2]]
+    logs = make_run(tmp_path / "logs", scores, seed=3)
+    # Seed 3's first season has no value: its first-2 mean is season 1's alone.
+    add_column(logs, "actor/entropy", [["nan", 3, 2, 1, 0, -1], [4, 4, 4, 4, 14, 16]])
+    silent = make_run(tmp_path / "silent", [[0.5] * 6], attention="luong", arch=1)
+    out = tmp_path / "plots"
+    args = [logs, silent, "--out", out, "--last", "2", "--diagnostics", "actor/entropy"]
+    code, printed, _ = run_plot(args, capsys)
+    assert code == 0
+    table = (out / "seeds.md").read_text()
+    assert table in printed and "first 2 seasons -> over the last 2" in table
+    header, *rows = table_rows(table)
+    assert header == ["method", "seed", "train cumulative", "final val", "actor/entropy"]
+    # train cumulative: the mean of the 6 seasons; final val: 0.9 x the last 2 seasons' mean.
+    assert rows == [
+        ["ipg", "3", "0.350", "0.495", "3.000 -> -0.500"],
+        ["ipg", "4", "0.200", "0.180", "4.000 -> 15.0"],
+        ["ipg+luong-1", "0", "0.500", "0.450", ""],  # a run that does not log the column
+    ]
+    # Without --diagnostics the table still gives every seed's two scores.
+    assert run_plot([logs, "--out", tmp_path / "bare"], capsys)[0] == 0
+    header, *rows = table_rows((tmp_path / "bare" / "seeds.md").read_text())
+    assert header == ["method", "seed", "train cumulative", "final val"] and len(rows) == 2
+
+
+def test_a_diagnostic_no_run_logs_exits_2_naming_the_columns_there_are(
+    two_methods, tmp_path, capsys
+):
+    err = exit_2([*two_methods, "--out", tmp_path, "--diagnostics", "actor/entropy"], capsys)
+    assert "--diagnostics column 'actor/entropy' is in no run's metrics.csv; allowed:" in err
+    assert "env_steps, episodes, mean_season_score, season_score, val_score" in err
+
+
 def test_pooled_runs_holding_the_same_global_seed_exit_2(tmp_path, capsys):
     first = make_run(tmp_path / "first", noisy(0.4, 2), seed=0)
     second = make_run(tmp_path / "second", noisy(0.4, 2), seed=1)  # global seeds 1, 2
@@ -382,6 +424,7 @@ def test_a_broken_run_directory_exits_2(two_methods, tmp_path, capsys, broken):
     [
         (["--labels", "only-one"], "--labels has 1 labels"),
         (["--last", "0"], "--last=0"),
+        (["--diagnostics", "update_s,"], "--diagnostics=update_s, is not allowed"),
         (["--reported", "ipg=0.5"], "--reported=ipg=0.5 is not allowed; allowed: LABEL=VALUE@"),
         (["--reported", "ipg=half@35"], "--reported=ipg=half@35 is not allowed"),
         (["--reported", "ipg=0.5@0"], "--reported=ipg=0.5@0 is not allowed"),
