@@ -181,20 +181,17 @@ def header_columns(run_dir: Path) -> list[str]:
         return next(csv.reader(handle), [])
 
 
-def read_run(run_dir: Path, columns: Iterable[str], optional: Iterable[str] = ()) -> RunDir:
-    """``run_dir``'s config and ``metrics.csv`` columns, seeds numbered globally; each
-    ``optional`` column the file lacks is all NaN (a diagnostic that algorithm does not log).
+def read_run(run_dir: Path, columns: Iterable[str], unlogged: Iterable[str] = ()) -> RunDir:
+    """``run_dir``'s config and ``metrics.csv`` columns, seeds numbered globally, and each
+    ``unlogged`` column (a diagnostic the file lacks: its algorithm does not log it) all NaN.
 
     Raises:
         ValueError: an unreadable config or a ``metrics.csv`` without rows or ``columns``.
     """
     config = read_config(run_dir)
-    columns, optional = tuple(columns), tuple(optional)
-    present = set(header_columns(run_dir))
-    found = [column for column in optional if column in present]
-    local, curves = read_curves(run_dir, tuple(dict.fromkeys(columns + tuple(found))))
-    shape = curves[columns[0]].shape
-    curves |= {column: np.full(shape, np.nan) for column in optional if column not in curves}
+    local, curves = read_curves(run_dir, tuple(dict.fromkeys(columns)))
+    shape = next(iter(curves.values())).shape
+    curves |= {column: np.full(shape, np.nan) for column in unlogged}
     return RunDir(run_dir, config, [config.seed + seed for seed in local], curves)
 
 
@@ -311,14 +308,19 @@ def load_methods(
                 raise ValueError(f"{str(run_dir)!r} is not a run directory: no {filename}")
     if not dirs:
         return []
-    available = {column for run_dir in dirs for column in header_columns(run_dir)}
+    headers = [set(header_columns(run_dir)) for run_dir in dirs]
+    available = set().union(*headers)
     for column in optional:
         if column not in available:
             raise ValueError(
                 f"--diagnostics column {column!r} is in no run's metrics.csv; allowed:"
                 f" {', '.join(sorted(available - {'seed', 'season'}))}"
             )
-    runs = [read_run(run_dir, columns, optional) for run_dir in dirs]
+    runs = []
+    for run_dir, header in zip(dirs, headers, strict=True):
+        logged = tuple(column for column in optional if column in header)
+        unlogged = [column for column in optional if column not in header]
+        runs.append(read_run(run_dir, columns + logged, unlogged))
     groups = group_by_method(common_prefix(runs, what))
     labels = labels or method_labels(groups)
     if len(labels) != len(groups):
