@@ -85,7 +85,26 @@ def tiny_runs(tmp_path_factory) -> dict[str, Path]:
 def pytest_collection_modifyitems(config, items):
     """pytest-xdist groups (``--dist loadgroup`` in pyproject.toml): one group per test file,
     so a file's module fixtures are built once, except that every test reading the tiny runs
-    joins one group, so the session fixture trains them once rather than once per worker."""
+    joins one group, so the session fixture trains them once rather than once per worker.
+    Those tests are marked ``slow``: the fixture trains for a minute before the first of them.
+
+    xdist hands groups out in the order they first appear here (``--no-loadscope-reorder``),
+    so the items are sorted longest-first by a proxy: groups holding the most ``slow`` tests
+    (the learning tests and long rollouts), then the most tests. A long group handed out last
+    would leave the other worker idle until it ends; short groups last fill the gaps.
+    """
+    groups: dict[str, list[pytest.Item]] = {}
     for item in items:
         shared = "tiny_runs" in item.fixturenames
-        item.add_marker(pytest.mark.xdist_group("tiny_runs" if shared else item.path.name))
+        group = "tiny_runs" if shared else item.path.name
+        item.add_marker(pytest.mark.xdist_group(group))
+        if shared:
+            item.add_marker(pytest.mark.slow)
+        groups.setdefault(group, []).append(item)
+
+    def longest_first(group: str) -> tuple[int, int, str]:
+        members = groups[group]
+        slow = sum(item.get_closest_marker("slow") is not None for item in members)
+        return -slow, -len(members), group
+
+    items[:] = [item for group in sorted(groups, key=longest_first) for item in groups[group]]
