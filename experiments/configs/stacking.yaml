@@ -1,5 +1,8 @@
 # Paper Fig. 9: frame stacks on IPG+HER future, Kuka, alone and with attention (Luong-0, the
 # figure's setting) and the CNN-LSTM torso.
+# Memory: on a 24 GB machine stack7 needs --seed-block 2 or less (19.6 GB at 2 seeds), and
+# stack7-luong0-lstm does not fit at any seed count (killed at 23.4 GB with 1 seed);
+# benchmarks/README.md, Calibration.
 name: stacking-kuka
 description: stack 1 vs 7, with and without attention and LSTM, IPG+HER future (paper Fig. 9)
 base: {env: kuka, algo: ipg, her: future, seeds: 5, seasons: 35}
