@@ -11,13 +11,17 @@ so a process killed mid-save leaves the previous step restorable. Once a save ha
 a manifest of every file's size and CRC-32 is written into the step (orbax keeps no
 checksums), so restore detects truncated, missing or altered files before reading them. A
 damaged step is skipped on restore with a warning, and moved aside so that the resumed run
-can save that step number again.
+can save that step number again. A save onto a disk without room for a step as large as the
+newest one fails before writing anything (``OSError`` ENOSPC), since orbax's own failure
+there comes from its background threads with pages of tracebacks.
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import os
+import shutil
 import warnings
 import zlib
 from pathlib import Path
@@ -58,8 +62,13 @@ class Checkpointer:
     def save(self, step: int, state: Any, meta: dict[str, Any]) -> None:
         """Starts an asynchronous save of ``state`` and ``meta`` (JSON-able) as ``step``.
 
-        First waits for the previous save (orbax would too) to write its manifest."""
+        First waits for the previous save (orbax would too) to write its manifest.
+
+        Raises:
+            OSError: ENOSPC, when the disk has less room than the newest step takes.
+        """
         self.wait()
+        self._check_room()
         full_meta = {**meta, "format_version": FORMAT_VERSION}
         args = ocp.args.Composite(
             **{STATE: ocp.args.StandardSave(state), META: ocp.args.JsonSave(full_meta)}
@@ -75,6 +84,20 @@ class Checkpointer:
             if step_dir.is_dir():  # max_to_keep may have deleted it already
                 write_manifest(step_dir)
         self._unsealed.clear()
+
+    def _check_room(self) -> None:
+        newest = self.latest_step()
+        if newest is None:
+            return
+        needed = sum(p.stat().st_size for p in self._step_dir(newest).rglob("*") if p.is_file())
+        free = shutil.disk_usage(self.directory).free
+        if free < needed:
+            raise OSError(
+                errno.ENOSPC,
+                f"{os.strerror(errno.ENOSPC)}: {free:,} bytes free, the newest checkpoint "
+                f"(step {newest}) takes {needed:,}",
+                str(self.directory),
+            )
 
     def latest_step(self) -> int | None:
         """The newest finalised step, or None when there is none."""

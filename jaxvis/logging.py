@@ -12,7 +12,9 @@ import dataclasses
 import io
 import math
 import os
+import resource
 import sys
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -174,15 +176,33 @@ def _score(value: float) -> str:
     return "nan" if not math.isfinite(value) else f"{value:.2f}"
 
 
+def resident_mb() -> float:
+    """This process's resident memory now, in MB (``/proc/self/statm``; the peak elsewhere)."""
+    try:
+        pages = int(Path("/proc/self/statm").read_text().split()[1])
+    except (OSError, IndexError, ValueError):
+        return peak_resident_mb()
+    return pages * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+
+def peak_resident_mb() -> float:
+    """This process's peak resident memory so far, in MB (``getrusage``; kB on Linux)."""
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / 1e6 if sys.platform == "darwin" else peak / 1e3
+
+
 @dataclasses.dataclass
 class RunProgress:
     """The run's progress for a person: a live line during each season and one line per
     finished season, kept in the scrollback.
 
     On a terminal the live line is drawn by ``rich`` and redrawn in place; in logs and pipes
-    it is a plain line every ``interval_s`` seconds. Both give the season, its env steps
-    (all seeds and envs) and steps/s, the episodes finished in the season and their mean score
-    (over all seeds), the last validation score, and the run's ETA.
+    it is a plain line every ``interval_s`` seconds. Both name the season, the phase it is in
+    (collecting, updating, validating, checkpointing; ``training/lifecycle.py``) with the
+    phase's elapsed time; while collecting, its env steps (all seeds and envs) and steps/s and
+    the episodes finished in the season with their mean score (over all seeds); then the last
+    validation score, the run's ETA and this process's resident memory. The run's watchdog
+    calls :meth:`refresh` every second, so a long update or compile still shows a line.
 
     The ETA comes from the measured wall time of whole seasons (collection, update and
     validation; the mean of the last three finished in this process), prorated for the
@@ -195,6 +215,7 @@ class RunProgress:
         stream: where to write (stdout by default).
         interval_s: seconds between plain lines (not on a terminal).
         clock: seconds, monotonic (injected by tests).
+        memory: resident MB now (injected by tests).
     """
 
     seasons: int
@@ -202,14 +223,18 @@ class RunProgress:
     stream: TextIO = dataclasses.field(default_factory=lambda: sys.stdout)
     interval_s: float = 30.0
     clock: Callable[[], float] = time.monotonic
+    memory: Callable[[], float] = resident_mb
 
     def __post_init__(self) -> None:
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.season = 0
         self.val = math.nan
-        self._season_start = self.clock()
+        self._season_start = self._phase_start = self.clock()
+        self._phase = "collecting"
+        self._collected = (0, 0, math.nan)  # env steps, episodes, mean score so far
         self._season_times: list[float] = []
         self._last_shown = -math.inf
+        self._lock = threading.Lock()  # the watchdog thread refreshes the line too
         self._live = None
         if self.tty:
             from rich.console import Console
@@ -222,7 +247,12 @@ class RunProgress:
     def start_season(self, season: int) -> None:
         """Season ``season`` (0-based) starts now (shown at once only for the run's first)."""
         self.season, self._season_start = season, self.clock()
+        self._phase, self._phase_start = "collecting", self._season_start
         self.update(0, 0, math.nan)
+
+    def set_phase(self, phase: str) -> None:
+        """The running season is now in ``phase`` (shown at the next line)."""
+        self._phase, self._phase_start = phase, self.clock()
 
     def eta_seconds(self, steps_done: int) -> float | None:
         """Seconds left in the run with ``steps_done`` of the running season's env steps."""
@@ -237,22 +267,38 @@ class RunProgress:
         return after * per_season + per_season - elapsed
 
     def update(self, steps_done: int, episodes: int, score: float) -> None:
-        """During a season: ``steps_done`` env steps of it, ``episodes`` finished with mean
-        ``score``; shown when the interval has passed (every call feeds the live line)."""
-        now = self.clock()
-        if not self.tty and now - self._last_shown < self.interval_s:
-            return
-        self._last_shown = now
-        elapsed = max(now - self._season_start, 1e-9)
-        parts = [
-            f"season {self.season + 1}/{self.seasons}",
-            f"{steps_done:,}/{self.season_steps:,} steps",
-            f"{steps_done / elapsed:,.1f} steps/s",
-            f"{episodes} episodes, score {_score(score)}",
+        """During collection: ``steps_done`` env steps of the season, ``episodes`` finished
+        with mean ``score``; shown when the interval has passed (every call feeds the live
+        line)."""
+        self._collected = (steps_done, episodes, score)
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Shows the line if the interval has passed since the last (on a terminal: always)."""
+        with self._lock:
+            now = self.clock()
+            if not self.tty and now - self._last_shown < self.interval_s:
+                return
+            self._last_shown = now
+            self._show(self._line(now))
+
+    def _line(self, now: float) -> str:
+        steps_done, episodes, score = self._collected
+        parts = [f"season {self.season + 1}/{self.seasons}",
+                 f"{self._phase} {format_duration(now - self._phase_start)}"]  # fmt: skip
+        if self._phase == "collecting":
+            elapsed = max(now - self._season_start, 1e-9)
+            parts += [
+                f"{steps_done:,}/{self.season_steps:,} steps",
+                f"{steps_done / elapsed:,.1f} steps/s",
+                f"{episodes} episodes, score {_score(score)}",
+            ]
+        parts += [
             f"last val {_score(self.val)}",
             f"ETA {format_duration(self.eta_seconds(steps_done))}",
+            f"{self.memory():,.0f} MB",
         ]
-        self._show(" | ".join(parts))
+        return " | ".join(parts)
 
     def finish_season(self, score: float, val: float, episodes: int) -> None:
         """The running season has finished (update and validation included): one line for
@@ -266,11 +312,12 @@ class RunProgress:
             f"{format_duration(self._season_times[-1])} | {episodes} episodes, score "
             f"{_score(score)} | val {_score(val)} | ETA {format_duration(eta)}"
         )
-        if self._live is not None:
-            self._live.console.print(line)
-        else:
-            self.stream.write(line + "\n")
-            self.stream.flush()
+        with self._lock:
+            if self._live is not None:
+                self._live.console.print(line)
+            else:
+                self.stream.write(line + "\n")
+                self.stream.flush()
 
     def _show(self, line: str) -> None:
         if self._live is not None:
@@ -281,6 +328,7 @@ class RunProgress:
 
     def close(self) -> None:
         """Removes the live line on a terminal."""
-        if self._live is not None:
-            self._live.stop()
-            self._live = None
+        with self._lock:
+            if self._live is not None:
+                self._live.stop()
+                self._live = None

@@ -187,33 +187,41 @@ class FakeClock:
 
 
 def test_progress_on_a_pipe_shows_eta_running_score_and_a_line_per_season():
-    """Plain lines every interval with the ETA and the season's running score; the ETA is
-    extrapolated from the collection rate until a whole season (update and validation
-    included) has been timed, then from that."""
+    """Plain lines every interval with the phase, the ETA, the season's running score and the
+    resident memory; the ETA is extrapolated from the collection rate until a whole season
+    (update and validation included) has been timed, then from that. A refresh (the
+    watchdog's, every second) shows the phase that is running, with its elapsed time."""
     stream, clock = io.StringIO(), FakeClock()
-    progress = RunProgress(3, 1000, stream=stream, interval_s=10.0, clock=clock)
+    progress = RunProgress(3, 1000, stream=stream, interval_s=10.0, clock=clock,
+                           memory=lambda: 1234.4)  # fmt: skip
     progress.start_season(0)  # shown at once: no rate yet
     clock.now = 105.0
     progress.update(300, 4, 0.5)  # 5 s < 10 s: throttled
     clock.now = 110.0
     progress.update(500, 6, 0.5)  # 50 steps/s: 10 s left in this season, 20 s per later one
+    clock.now = 119.0
+    progress.update(1000, 10, 0.5)  # 9 s < 10 s: throttled
+    clock.now = 120.0
+    progress.set_phase("updating")
+    clock.now = 127.0
+    progress.refresh()  # 17 s since the last line: shown, 7 s into the update
     clock.now = 130.0  # collection ended at 120 s; the update and validation took 10 s more
     progress.finish_season(0.5, 0.25, 10)
-    progress.start_season(1)  # shown: 20 s since the last line
+    progress.start_season(1)  # not shown: 3 s since the last line
     clock.now = 140.0
-    progress.update(500, 3, 1.0)  # seasons take 30 s: 20 s left in this one, 30 in the last
+    progress.update(500, 3, 1.0)  # shown; seasons take 30 s: 20 s left in this one, 30 after
     clock.now = 145.0
     progress.start_season(2)  # not shown: 5 s since the last line (short seasons stay quiet)
     progress.close()
     assert stream.getvalue().splitlines() == [
-        "season 1/3 | 0/1,000 steps | 0.0 steps/s | 0 episodes, score nan | last val nan | ETA --",
-        "season 1/3 | 500/1,000 steps | 50.0 steps/s | 6 episodes, score 0.50 | last val nan | "
-        "ETA 0:50",
+        "season 1/3 | collecting 0:00 | 0/1,000 steps | 0.0 steps/s | 0 episodes, score nan | "
+        "last val nan | ETA -- | 1,234 MB",
+        "season 1/3 | collecting 0:10 | 500/1,000 steps | 50.0 steps/s | 6 episodes, score 0.50 "
+        "| last val nan | ETA 0:50 | 1,234 MB",
+        "season 1/3 | updating 0:07 | last val nan | ETA 0:54 | 1,234 MB",
         "season 1/3 done in 0:30 | 10 episodes, score 0.50 | val 0.25 | ETA 1:00",
-        "season 2/3 | 0/1,000 steps | 0.0 steps/s | 0 episodes, score nan | last val 0.25 | "
-        "ETA 1:00",
-        "season 2/3 | 500/1,000 steps | 50.0 steps/s | 3 episodes, score 1.00 | last val 0.25 | "
-        "ETA 0:50",
+        "season 2/3 | collecting 0:10 | 500/1,000 steps | 50.0 steps/s | 3 episodes, score 1.00 "
+        "| last val 0.25 | ETA 0:50 | 1,234 MB",
     ]
 
 

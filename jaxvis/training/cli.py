@@ -38,6 +38,7 @@ from jaxvis.training.config import (
     read_config,
     requested_overrides,
 )
+from jaxvis.training.lifecycle import DEFAULT_ENV_TIMEOUT_S
 from jaxvis.training.seeds import SEED_PATHS
 from jaxvis.training.updates import UPDATE_LOOPS
 
@@ -55,12 +56,15 @@ class CliError(Exception):
 class CliPaths:
     """Where the run lives and for how long: ``out`` is the run directory, ``resume`` whether
     it continues, ``max_hours`` the time box of this invocation (None: none),
-    ``compile_cache`` JAX's persistent compilation cache directory (None: off)."""
+    ``compile_cache`` JAX's persistent compilation cache directory (None: off),
+    ``env_timeout_s`` how long an env worker may take to answer (None: forever). None of
+    them changes the results, so they are not in ``config.json``."""
 
     out: Path
     resume: bool
     max_hours: float | None = None
     compile_cache: Path | None = None
+    env_timeout_s: float | None = DEFAULT_ENV_TIMEOUT_S
 
 
 class _Parser(argparse.ArgumentParser):
@@ -133,6 +137,14 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
         help="JAX's persistent compilation cache, so a second run of a config does not "
         f"compile again (default {default_cache_dir()}; env {CACHE_ENV})",
     )
+    add(
+        "--env-timeout",
+        type=float,
+        metavar="S",
+        help="an env worker that does not answer a step or reset within S seconds is treated "
+        f"as dead: exit status 1, --resume continues (default {DEFAULT_ENV_TIMEOUT_S:g}; 0: "
+        "wait forever)",
+    )
     add("--verbose", action="store_true", help="show PyBullet's start-up lines")
 
 
@@ -140,6 +152,15 @@ def _compile_cache(option: str | None) -> Path | None:
     if option is None:
         return default_cache_dir()
     return None if option == "off" else Path(option)
+
+
+def _env_timeout(seconds: float | None) -> float | None:
+    if seconds is None:
+        return DEFAULT_ENV_TIMEOUT_S
+    if not seconds >= 0 or seconds == float("inf"):
+        raise CliError(f"--env-timeout {seconds} is not allowed; allowed: seconds > 0, or 0 "
+                       "to wait forever")  # fmt: skip
+    return seconds or None
 
 
 def _envs_per_seed(text: str) -> int | str:
@@ -240,7 +261,8 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, CliPaths]:
             config = with_auto_envs(config, options)
         out = Path(args.out) if args.out is not None else default_out_dir(config)
         check_out_dir(out)
-        return config, CliPaths(out, False, args.max_hours, _compile_cache(args.compile_cache))
+        cache, timeout = _compile_cache(args.compile_cache), _env_timeout(args.env_timeout)
+        return config, CliPaths(out, False, args.max_hours, cache, timeout)
     if args.out is not None:
         raise CliError("--out and --resume cannot be combined (a resumed run stays in its DIR)")
     if args.preset is not None:
@@ -252,7 +274,8 @@ def _resolve(args: argparse.Namespace) -> tuple[RunConfig, CliPaths]:
         saved = read_config(run_dir)
     except ValueError as error:
         raise CliError(f"--resume {str(run_dir)!r} is not a jaxvis run: {error}") from error
-    paths = CliPaths(run_dir, True, args.max_hours, _compile_cache(args.compile_cache))
+    cache, timeout = _compile_cache(args.compile_cache), _env_timeout(args.env_timeout)
+    paths = CliPaths(run_dir, True, args.max_hours, cache, timeout)
     return resume_config(saved, options), paths
 
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import signal
 import sys
 import time
 from pathlib import Path
@@ -26,7 +25,7 @@ from jaxvis.checkpoint import Checkpointer
 from jaxvis.envs.spaces import adapter_wrappers
 from jaxvis.envs.vector import EnvWorkerDied, make_vector_env
 from jaxvis.envs.wrappers import FrameStack
-from jaxvis.logging import MetricsCSV, RunProgress, TensorBoardWriter
+from jaxvis.logging import MetricsCSV, RunProgress, TensorBoardWriter, peak_resident_mb
 from jaxvis.training.build import AGENTS, build_run
 from jaxvis.training.collect import Collector, EpisodeStats, SeasonCollection, act_per_env
 from jaxvis.training.compilation import cache_hits, compile_seconds, enable_cache
@@ -34,6 +33,17 @@ from jaxvis.training.config import RunConfig
 from jaxvis.training.curves import write_curves
 from jaxvis.training.evaluation import deterministic_act, evaluate
 from jaxvis.training.learners import HER_METRICS, Counters, LearnerState, TrainingDiverged
+from jaxvis.training.lifecycle import (
+    DEFAULT_ENV_TIMEOUT_S,
+    EX_TEMPFAIL,
+    Interrupted,
+    OutOfTime,
+    RunGuard,
+    WriteFailed,
+    failure_message,
+    saved_words,
+    stop_message,
+)
 from jaxvis.training.seeds import over_seeds
 
 BASE_COLUMNS = (
@@ -48,19 +58,10 @@ BASE_COLUMNS = (
     "mean_episode_length",
     "val_episode_length",
 )
-TAIL_COLUMNS = ("steps_per_s", "update_s", "compile_s", "cache_hits", "wall_time")
+# max_rss_mb: the main process's peak resident memory so far (``getrusage``), so a run that
+# the OOM killer ends silently has shown its growth season by season before.
+TAIL_COLUMNS = ("steps_per_s", "update_s", "compile_s", "cache_hits", "wall_time", "max_rss_mb")
 EVAL_SEED_OFFSET = 10_000_000  # evaluation env seeds never overlap the training envs'
-
-
-EX_TEMPFAIL = 75  # exit status of a run stopped by its deadline: resume later (sysexits.h)
-
-
-class Interrupted(Exception):
-    """SIGINT/SIGTERM arrived; raised at the next env step."""
-
-
-class OutOfTime(Exception):
-    """The next season would not finish before the deadline (``--max-hours``)."""
 
 
 def loss_columns(algo: str, her: str = "none") -> tuple[str, ...]:
@@ -83,29 +84,38 @@ def env_wrappers(config: RunConfig) -> tuple:
     return wrappers
 
 
-def make_env(config: RunConfig):
-    """The ``S * E`` sub-envs, wrapped by :func:`env_wrappers`."""
+def make_env(config: RunConfig, timeout_s: float | None = None):
+    """The ``S * E`` sub-envs, wrapped by :func:`env_wrappers`; a worker that does not answer
+    within ``timeout_s`` raises ``EnvWorkerHung``."""
     return make_vector_env(
         config.env,
         config.seeds,
         config.envs_per_seed,
         workers=config.workers,
         wrappers=env_wrappers(config),
+        timeout_s=timeout_s,
     )
 
 
 @dataclasses.dataclass
 class Trainer:
-    """Owns the envs, the agent, the learner state and the writers of one run directory."""
+    """Owns the envs, the agent, the learner state and the writers of one run directory.
+
+    ``guard`` holds the run's phase and stop requests; the trainer checks it at every env
+    result, and gives it :meth:`last_word` for the watchdog (``training/lifecycle.py``)."""
 
     config: RunConfig
     run_dir: Path
     deadline: float | None = None  # time.monotonic() by which the last season must end
+    guard: RunGuard = dataclasses.field(default_factory=RunGuard)
+    env_timeout_s: float | None = DEFAULT_ENV_TIMEOUT_S
 
     def __post_init__(self) -> None:
         cfg = self.config
         # Validation gets its own envs of the same kind (seeded apart at reset).
-        self.env, self.eval_env = make_env(cfg), make_env(cfg)
+        self.env = make_env(cfg, self.env_timeout_s)
+        self.eval_env = make_env(cfg, self.env_timeout_s)
+        self.guard.watch(self.env, self.eval_env)
         self.parts = build_run(cfg, self.env.single_observation_space, self.env.single_action_space)
         self.her, self.agent, self.learner = self.parts.her, self.parts.agent, self.parts.learner
         act = over_seeds(functools.partial(act_per_env, self.agent), cfg.seed_path)
@@ -113,7 +123,9 @@ class Trainer:
         self.eval_act = over_seeds(functools.partial(deterministic_act, self.agent), cfg.seed_path)
         self.checkpoints = Checkpointer(self.run_dir / "checkpoints")
         self.counters = Counters.new(cfg.seeds)
-        self.stop_signal: int | None = None
+        self.saved_season = 0  # the newest season with a complete checkpoint
+        self.checkpoint_failed = False
+        self._finished: tuple[LearnerState, Counters] | None = None  # for last_word
         self.update_seconds = 0.0  # seconds of gradient updates in the running season
         self.last_season_s: float | None = None  # wall time of the last season run here
 
@@ -124,6 +136,7 @@ class Trainer:
         """The latest complete checkpoint (falling back past a corrupt one)."""
         _, state, meta = self.checkpoints.restore(self.parts.state_shape())
         self.counters = Counters.from_meta(meta["counters"])
+        self.saved_season = self.counters.season
         return state
 
     def run(self, state: LearnerState, progress: RunProgress) -> LearnerState:
@@ -133,28 +146,41 @@ class Trainer:
         )
         csv.truncate_after(self.counters.season - 1)
         tb = TensorBoardWriter(self.run_dir / "tensorboard", purge_step=self.counters.season)
-        saved = self.counters.season
+        self._finished = (state, dataclasses.replace(self.counters))
         try:
             while self.counters.season < self.config.seasons:
+                self.guard.check()
                 self._check_deadline()
                 start = time.monotonic()
                 state, row = self.season(state, progress)
+                self._finished = (state, dataclasses.replace(self.counters))
                 self.last_season_s = time.monotonic() - start
-                csv.write_season(self.counters.season - 1, row)
-                tb.write_season(self.counters.season - 1, row)
+                self._write_row(csv, tb, row)
                 if self._checkpoint_due():
                     self.save(state)
-                    saved = self.counters.season
         except (Interrupted, EnvWorkerDied, OutOfTime):
             # ``state`` is the last finished season's (a season returns its state at its end).
-            if saved < self.counters.season:
+            self.guard.stopping()
+            if self.saved_season < self.counters.season:
                 self.save(state)
             raise
         finally:
-            self.checkpoints.wait()
+            if not self.checkpoint_failed:  # a failed save's error would be raised again
+                self.checkpoints.wait()
             csv.close()
             tb.close()
         return state
+
+    def _write_row(self, csv: MetricsCSV, tb: TensorBoardWriter, row: dict) -> None:
+        season = self.counters.season - 1
+        try:
+            csv.write_season(season, row)
+        except OSError as error:
+            raise WriteFailed(csv.path, error) from error
+        try:
+            tb.write_season(season, row)
+        except OSError as error:
+            raise WriteFailed(tb.logdir, error) from error
 
     def _check_deadline(self) -> None:
         """Raises OutOfTime if a season as long as the last one run here would end after the
@@ -168,9 +194,40 @@ class Trainer:
         season = self.counters.season
         return season % self.config.checkpoint_every == 0 or season == self.config.seasons
 
-    def save(self, state: LearnerState) -> None:
-        self.checkpoints.save(self.counters.season, state, {"counters": self.counters.to_meta()})
-        self.checkpoints.wait()
+    def save(self, state: LearnerState, counters: Counters | None = None) -> None:
+        """Writes the checkpoint of ``state`` after ``counters.season`` seasons (default:
+        the trainer's counters) and waits until it is complete, holding the guard's lock.
+
+        Raises:
+            WriteFailed: the checkpoint could not be written (a full disk, ...); the previous
+                checkpoint stays complete and restorable (orbax writes a temporary directory
+                and renames it when done).
+        """
+        counters = counters or self.counters
+        with self.guard.lock:
+            phase = self.guard.phase
+            self.guard.set_phase("checkpointing")
+            try:
+                meta = {"counters": counters.to_meta()}
+                self.checkpoints.save(counters.season, state, meta)
+                self.checkpoints.wait()
+            except Exception as error:  # orbax and TensorStore wrap the OS error their way
+                self.checkpoint_failed = True
+                path = self.checkpoints.directory / str(counters.season)
+                raise WriteFailed(path, error) from error
+            self.saved_season = counters.season
+            self.guard.set_phase(phase)
+
+    def last_word(self, reason: BaseException, locked: bool) -> tuple[int, str]:
+        """The watchdog's stop (``training/lifecycle.py``): saves the last finished season
+        if it is not saved yet and no checkpoint is being written (``locked``); returns
+        (exit status, message)."""
+        if locked and self._finished is not None and self._finished[1].season > self.saved_season:
+            self.save(*self._finished)
+        if isinstance(reason, Interrupted):
+            signum = int(reason.args[0])
+            return 128 + signum, stop_message(signum, self.saved_season, self.run_dir)
+        return 1, failure_message(reason, self.saved_season, self.run_dir)
 
     def season(self, state: LearnerState, progress: RunProgress):
         """One season; returns the new state and the per-seed metrics row ``{name: [S]}``.
@@ -182,6 +239,7 @@ class Trainer:
         self.update_seconds = 0.0  # the learners block on their metrics, so this is compute
         steps = cfg.season_steps // cfg.envs_per_seed
         progress.start_season(self.counters.season)
+        self.guard.set_phase("collecting")
         seed = cfg.seed + self.counters.season * self.env.num_envs
         on_recv = functools.partial(self._on_recv, progress)
         season = self.collector.start_season(steps, seed, on_recv)
@@ -189,12 +247,14 @@ class Trainer:
             self.learner, season, state, self.counters
         )
         _, stats = season.finish()
+        self.guard.set_phase("updating")
         update_start = time.perf_counter()
         state, losses = self.learner.season_update(state, season, self.counters)
         self.update_seconds += time.perf_counter() - update_start
         train_time = time.perf_counter() - start
         val_seed = cfg.seed + EVAL_SEED_OFFSET + self.counters.season * self.eval_env.num_envs
         goals = self.her is not None
+        self.guard.set_phase("validating")
         val, val_len = evaluate(
             *(self.eval_env, self.eval_act, state.agent, cfg.seeds, cfg.eval_episodes, val_seed),
             goals=goals,
@@ -209,9 +269,9 @@ class Trainer:
 
     def _check_stop(self) -> None:
         """Raises :class:`Interrupted` once a stop signal has arrived (the handler only
-        records it), so collection and validation end at their next env result."""
-        if self.stop_signal is not None:
-            raise Interrupted(self.stop_signal)
+        records it), or the watchdog's error for a dead worker of an idle pool, so
+        collection and validation end at their next env result."""
+        self.guard.check()
 
     def _on_recv(self, progress: RunProgress, done: int, episodes: int, return_sum: float) -> None:
         """After env results came back: ``done`` env steps this season (all envs), and the
@@ -247,10 +307,12 @@ class Trainer:
             "steps_per_s": np.full(cfg.seeds, steps * self.env.num_envs / train_time),
             "update_s": np.full(cfg.seeds, self.update_seconds),
             "wall_time": np.full(cfg.seeds, c.wall_time),
+            "max_rss_mb": np.full(cfg.seeds, round(peak_resident_mb(), 1)),
         }
 
     def close(self) -> None:
-        self.checkpoints.close()
+        if not self.checkpoint_failed:
+            self.checkpoints.close()
         self.env.close()
         self.eval_env.close()
 
@@ -279,16 +341,6 @@ def collect_in_segments(
 def _act_keys(state: LearnerState) -> jax.Array:
     """Acting keys ``[S]``, folded from the learner keys so acting and updates never share."""
     return jax.vmap(lambda k: jax.random.fold_in(k, 1))(state.key)
-
-
-def install_signal_handlers(trainer: Trainer) -> None:
-    """SIGINT/SIGTERM ask the trainer to save and stop at the next env step."""
-
-    def request_stop(signum: int, _frame: Any) -> None:
-        trainer.stop_signal = signum
-
-    signal.signal(signal.SIGINT, request_stop)
-    signal.signal(signal.SIGTERM, request_stop)
 
 
 def summary(run_dir: Path, config: RunConfig, curves: Path | None = None) -> str:
@@ -323,19 +375,6 @@ def _mean_text(values: np.ndarray) -> str:
     return f"{finite.mean():.3f}" if finite.size else "nan (no episode finished)"
 
 
-def stop_message(signum: int, season: int, run_dir: Path) -> str:
-    """What a stop by ``signum`` during the season after ``season`` finished ones left."""
-    if season == 0:
-        return (
-            f"stopped by signal {signum} during season 1, before any season finished: nothing "
-            f"was saved, and --resume {run_dir} starts the run from scratch"
-        )
-    return (
-        f"stopped by signal {signum} during season {season + 1}; season {season} (the last "
-        f"finished) is saved; continue with: python experiments/run.py --resume {run_dir}"
-    )
-
-
 def prepare_run_dir(config: RunConfig, run_dir: Path, resume: bool) -> None:
     """Writes a new run's ``config.json`` (creating the directory), then writes and removes
     a small probe file, so an unwritable directory, a file in the way or a full disk shows
@@ -359,14 +398,16 @@ def run_training(
     resume: bool,
     max_hours: float | None = None,
     compile_cache: Path | None = None,
+    env_timeout_s: float | None = DEFAULT_ENV_TIMEOUT_S,
 ) -> int:
-    """Trains (or resumes) the run in ``run_dir``; returns the process exit status:
-    0 done, 1 diverged or an env worker died, 2 the run directory cannot be written,
-    75 (EX_TEMPFAIL) the next season would not have finished within ``max_hours`` of the
-    start, 128 + signal number when SIGINT/SIGTERM stopped it. Every stop keeps the last
-    finished season's checkpoint, so ``--resume`` continues with the rows an uninterrupted
-    run gives. ``compile_cache`` turns JAX's persistent compilation cache on in that
-    directory (``jaxvis.training.compilation``)."""
+    """Trains (or resumes) the run in ``run_dir``; returns the process exit status
+    (``training/lifecycle.py``): 0 done, 1 diverged, an env worker died or hung
+    (``env_timeout_s``) or a checkpoint could not be written, 2 the run directory cannot be
+    written, 75 (EX_TEMPFAIL) the next season would not have finished within ``max_hours``
+    of the start, 128 + signal number when SIGINT/SIGTERM stopped it. Every stop keeps the
+    last finished season's checkpoint, so ``--resume`` continues with the rows an
+    uninterrupted run gives. ``compile_cache`` turns JAX's persistent compilation cache on
+    in that directory (``jaxvis.training.compilation``)."""
     start = time.monotonic()
     if compile_cache is not None:
         enable_cache(compile_cache)
@@ -377,38 +418,50 @@ def run_training(
               file=sys.stderr)  # fmt: skip
         return 2
     deadline = None if max_hours is None else start + 3600.0 * max_hours
-    trainer = Trainer(config, run_dir, deadline)
-    install_signal_handlers(trainer)
+    guard = RunGuard()
+    guard.install()  # from here on a signal stops the run, in whatever phase
+    try:
+        return _train(config, run_dir, resume, max_hours, Trainer(
+            config, run_dir, deadline, guard, env_timeout_s))  # fmt: skip
+    except EnvWorkerDied as error:  # the envs did not start
+        print(failure_message(error, 0, run_dir))
+        return 1
+    finally:
+        guard.close()
+
+
+def _train(config: RunConfig, run_dir: Path, resume: bool, max_hours, trainer: Trainer) -> int:
+    """:func:`run_training` once its trainer is built: runs it and says how it ended."""
     progress = RunProgress(config.seasons, config.season_steps * config.seeds)
+    trainer.guard.on_phase, trainer.guard.on_tick = progress.set_phase, progress.refresh
+    trainer.guard.hard_stop = trainer.last_word
     try:
         has_checkpoint = resume and trainer.checkpoints.latest_step() is not None
         state = trainer.restore() if has_checkpoint else trainer.initial_state()
         trainer.run(state, progress)
-    except Interrupted as stop:
+    except (Interrupted, OutOfTime, TrainingDiverged, EnvWorkerDied, WriteFailed) as error:
         progress.close()
-        print(stop_message(int(stop.args[0]), trainer.counters.season, run_dir))
-        return 128 + int(stop.args[0])
-    except OutOfTime as stop:
-        progress.close()
-        season = trainer.counters.season
-        print(f"stopped before season {season + 1}: at the last season's pace "
-              f"({stop.args[0]:.0f} s) it would not finish within --max-hours {max_hours}; "
-              f"season {season} is saved; continue with: python experiments/run.py --resume "
-              f"{run_dir}")  # fmt: skip
-        return EX_TEMPFAIL
-    except TrainingDiverged as error:
-        progress.close()
-        print(f"run.py: error: {error}")
-        return 1
-    except EnvWorkerDied as error:
-        progress.close()
-        season = trainer.counters.season
-        kept = f"season {season} is saved" if season else "no season had finished"
-        print(f"run.py: error: {error}; {kept}; continue with: python experiments/run.py "
-              f"--resume {run_dir}")  # fmt: skip
-        return 1
+        code, message = _ending(error, trainer.saved_season, run_dir, max_hours)
+        print(message)
+        return code
     finally:
+        trainer.guard.close()  # before the pools close: their workers' exits are no failure
         trainer.close()
     progress.close()
     print(summary(run_dir, config, write_curves(run_dir)))
     return 0
+
+
+def _ending(error: Exception, saved: int, run_dir: Path, max_hours) -> tuple[int, str]:
+    """(exit status, message) of a run that stopped with ``error`` after ``saved`` seasons."""
+    if isinstance(error, Interrupted):
+        return 128 + int(error.args[0]), stop_message(int(error.args[0]), saved, run_dir)
+    if isinstance(error, OutOfTime):
+        return EX_TEMPFAIL, (
+            f"stopped before season {saved + 1}: at the last season's pace "
+            f"({error.args[0]:.0f} s) it would not finish within --max-hours {max_hours}; "
+            f"{saved_words(saved)}; continue with: python experiments/run.py --resume {run_dir}"
+        )
+    if isinstance(error, TrainingDiverged):
+        return 1, f"run.py: error: {error}"
+    return 1, failure_message(error, saved, run_dir)

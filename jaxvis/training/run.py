@@ -13,7 +13,9 @@ from jaxvis.training.loop import run_training
 
 def train(config: RunConfig, paths: CliPaths) -> int:
     """Trains (or resumes) the parsed run; returns its exit status (``run_training``)."""
-    return run_training(config, paths.out, paths.resume, paths.max_hours, paths.compile_cache)
+    return run_training(
+        config, paths.out, paths.resume, paths.max_hours, paths.compile_cache, paths.env_timeout_s
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -80,7 +80,7 @@ from jaxvis.training.config import (
     read_config,
     write_config,
 )
-from jaxvis.training.loop import EX_TEMPFAIL
+from jaxvis.training.lifecycle import EX_TEMPFAIL
 
 # A point runs as this command plus run.py's options (jaxvis.training.run is run.py).
 RUN_COMMAND = (sys.executable, "-m", "jaxvis.training.run")
@@ -535,14 +535,13 @@ def run_sweep(
         if code is None:  # never started: stopped or out of time before its turn
             outcome["stopped"] = outcome["stopped"] or _stop_code(stop)
             return False
-        status = ("finished" if code == 0 else "out of time" if code == EX_TEMPFAIL
-                  else "interrupted" if code >= 128 else "failed")  # fmt: skip
+        status = block_outcome(code)
         book.record(task.name, status=status)
         book.attempt(task.name, started=_iso(time.time() - wall), exit_code=code,
-                     wall_s=round(wall, 1))  # fmt: skip
+                     wall_s=round(wall, 1), **_killed_by(code))  # fmt: skip
         print(f"sweep {sweep.name}: {task.name} {status} (exit {code}) in {wall:.0f} s",
               flush=True)  # fmt: skip
-        if status == "failed":
+        if status == "failed" or status.startswith("killed"):
             outcome["failed"].append(task.name)
             return True
         if status in ("interrupted", "out of time") or signum:
@@ -564,6 +563,26 @@ def run_sweep(
     if outcome["stopped"]:
         return outcome["stopped"]
     return 1 if outcome["failed"] else 0
+
+
+def block_outcome(code: int) -> str:
+    """A block's status from its run's exit status: ``Popen``'s ``-N`` is a run that signal
+    N ended without a word (SIGKILL: the OOM killer, or a person), recorded as such."""
+    if code < 0:
+        return f"killed by {_signal_name(-code)}"
+    return ("finished" if code == 0 else "out of time" if code == EX_TEMPFAIL
+            else "interrupted" if code >= 128 else "failed")  # fmt: skip
+
+
+def _killed_by(code: int) -> dict[str, str]:
+    return {"killed_by": _signal_name(-code)} if code < 0 else {}
+
+
+def _signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
 
 
 def _stop_code(stop: Path) -> int:

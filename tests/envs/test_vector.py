@@ -1,4 +1,5 @@
-"""Vector envs: shapes, seeding, SAME_STEP autoreset, ready-first stepping, (S, E) reshapes."""
+"""Vector envs: shapes, seeding, SAME_STEP autoreset, ready-first stepping, (S, E) reshapes,
+dead and hung workers."""
 
 import os
 import signal
@@ -12,6 +13,7 @@ from jaxvis.envs.image_reach import ImageReachEnv
 from jaxvis.envs.vector import (
     EnvPool,
     EnvWorkerDied,
+    EnvWorkerHung,
     InProcessPool,
     flatten_seeds,
     make_vector_env,
@@ -238,3 +240,45 @@ def test_close_after_a_worker_died_is_prompt_and_stops_all_workers():
     kill_worker(pool, 0)
     close_promptly(pool)
     assert pool._procs[0].exitcode == -signal.SIGKILL and pool._procs[1].exitcode == 0
+
+
+def test_a_worker_that_stops_answering_is_raised_as_hung_and_killed_at_close():
+    """SIGSTOP (a PyBullet call that never returns, as far as the pool can tell): the step
+    raises EnvWorkerHung after the pool's timeout, naming the sub-env and the command, and
+    close kills the worker at once instead of waiting for it."""
+    pool = make_vector_env(REACH, 1, 2, workers=2, env_kwargs=FAST_EPISODES, timeout_s=1.0)
+    pid = pool._procs[1].pid
+    try:
+        pool.reset(seed=0)
+        os.kill(pid, signal.SIGSTOP)
+        start = time.monotonic()
+        with pytest.raises(EnvWorkerHung) as caught:
+            pool.step(np.zeros((2, 2), np.float32))
+        assert 1.0 <= time.monotonic() - start < 5
+        error = caught.value
+        assert (error.worker, error.pid, error.env_id, error.command) == (1, pid, 1, "step")
+        assert str(error) == (f"env worker 1 (pid {pid}) hung: sub-env 1 did not answer its "
+                              "step within 1 s (--env-timeout); it ran sub-envs [1]")  # fmt: skip
+        assert isinstance(error, EnvWorkerDied)  # the run treats it as a dead worker
+    finally:
+        start = time.monotonic()
+        pool.close()
+    assert time.monotonic() - start < 3 and pool._procs[1].exitcode == -signal.SIGKILL
+
+
+def test_an_idle_pools_dead_worker_is_seen_from_outside_without_waiting():
+    """The watchdog's view: ``dead_worker`` is None while every worker runs, and the worker's
+    error as soon as one has died, although nobody was waiting on the pool."""
+    pool = make_vector_env(REACH, 1, 2, workers=2, env_kwargs=FAST_EPISODES)
+    try:
+        assert pool.dead_worker() is None and len(pool.sentinels()) == 2
+        pid = kill_worker(pool, 0)
+        start = time.monotonic()
+        while (error := pool.dead_worker()) is None:
+            assert time.monotonic() - start < 1.0
+            time.sleep(0.01)
+        assert_died(error, pool, 0, pid)
+        assert len(pool.sentinels()) == 1  # the dead one is watched no more
+    finally:
+        close_promptly(pool)
+    assert pool.sentinels() == [] and pool.dead_worker() is None

@@ -24,6 +24,7 @@ from jaxvis.training.sweep import (
     CLAIMS_FILENAME,
     SweepBook,
     block_name,
+    block_outcome,
     block_status,
     expand,
     load_sweep,
@@ -296,6 +297,18 @@ def test_run_point_passes_the_deadline_pins_cpus_and_forwards_the_stop_file(tmp_
     writer.start()
     code, wall, signum = run_point([sys.executable, "-c", wait], str(log), str(stop))
     assert (code, signum) == (7, 15) and wall < 30
+
+
+def test_a_run_killed_without_a_word_is_recorded_as_killed_by_its_signal(tmp_path):
+    """The OOM killer's SIGKILL leaves the run no chance to speak: Popen's -9 is recorded as
+    such, apart from the run's own failures and stops."""
+    log, stop = tmp_path / "log", tmp_path / ".stop"
+    code, _, _ = run_point([sys.executable, "-c", "import os; os.kill(os.getpid(), 9)"],
+                           str(log), str(stop))  # fmt: skip
+    assert code == -signal.SIGKILL and block_outcome(code) == "killed by SIGKILL"
+    outcomes = {c: block_outcome(c) for c in (0, 1, 75, 130, 143, -15)}
+    assert outcomes == {0: "finished", 1: "failed", 75: "out of time", 130: "interrupted",
+                        143: "interrupted", -15: "killed by SIGTERM"}  # fmt: skip
 
 
 def sweep(config: Path, out: Path, *extra: str, timeout: float = 600):
