@@ -126,10 +126,18 @@ def _read_header(path: Path) -> tuple[str, ...]:
 class TensorBoardWriter:
     """TensorBoard scalars, one event-file subdirectory ``seed_<i>`` per seed, step = season.
 
+    Events are written synchronously, each season's on disk (flushed and fsynced) before
+    ``write_season`` returns, so that a checkpoint saved after it never has scalars still in
+    memory: tensorboardX's ``SummaryWriter`` queues events for a thread that writes them
+    later, and its ``flush`` does not wait for that queue, so a process killed after the
+    checkpoint lost scalars that the resumed run (purging from the next season) never wrote
+    again (found by ``benchmarks/soak.py``).
+
     Args:
         logdir: the parent of the per-seed directories.
         purge_step: on resume, the first season the resumed run writes again; TensorBoard
-            hides the events of that season and later from the interrupted run.
+            hides the events of that season and later from the interrupted run (a
+            ``SessionLog`` START at that step, as tensorboardX writes it).
     """
 
     def __init__(self, logdir: str | Path, purge_step: int | None = None) -> None:
@@ -140,21 +148,34 @@ class TensorBoardWriter:
     def _writer(self, seed: int) -> Any:
         if seed not in self._writers:
             # Imported here: tensorboardX pulls in protobuf, which only the run needs.
-            from tensorboardX import SummaryWriter
+            from tensorboardX.event_file_writer import EventsWriter
+            from tensorboardX.proto.event_pb2 import Event, SessionLog
 
-            logdir = str(self.logdir / f"seed_{seed}")
-            self._writers[seed] = SummaryWriter(logdir, purge_step=self.purge_step)
+            directory = self.logdir / f"seed_{seed}"
+            directory.mkdir(parents=True, exist_ok=True)
+            # The pid keeps a resumed run started within the same second from reopening
+            # (and truncating) the interrupted run's file, whose name has the time in s.
+            writer = EventsWriter(str(directory / "events"), f".{os.getpid()}")
+            if self.purge_step is not None:
+                start = SessionLog(status=SessionLog.START)
+                writer.write_event(Event(step=self.purge_step, wall_time=time.time(),
+                                         session_log=start))  # fmt: skip
+            self._writers[seed] = writer
         return self._writers[seed]
 
     def write_season(self, season: int, metrics: SeasonMetrics) -> None:
-        """``add_scalar(name, value, season)`` for every seed and finite metric (a NaN means
-        "nothing this season", e.g. no gradient step yet), then flushes."""
+        """A scalar ``(name, value, season)`` for every seed and finite metric (a NaN means
+        "nothing this season", e.g. no gradient step yet), on disk when this returns."""
+        from tensorboardX.proto.event_pb2 import Event
+        from tensorboardX.summary import scalar
+
         for row in per_seed_rows(season, metrics):
             writer = self._writer(row.pop("seed"))
             row.pop("season")
             for name, value in row.items():
                 if math.isfinite(float(value)):
-                    writer.add_scalar(name, float(value), global_step=season)
+                    summary = scalar(name, float(value))
+                    writer.write_event(Event(step=season, wall_time=time.time(), summary=summary))
             writer.flush()
 
     def close(self) -> None:
@@ -197,12 +218,13 @@ class RunProgress:
     finished season, kept in the scrollback.
 
     On a terminal the live line is drawn by ``rich`` and redrawn in place; in logs and pipes
-    it is a plain line every ``interval_s`` seconds. Both name the season, the phase it is in
-    (collecting, updating, validating, checkpointing; ``training/lifecycle.py``) with the
-    phase's elapsed time; while collecting, its env steps (all seeds and envs) and steps/s and
-    the episodes finished in the season with their mean score (over all seeds); then the last
-    validation score, the run's ETA and this process's resident memory. The run's watchdog
-    calls :meth:`refresh` every second, so a long update or compile still shows a line.
+    it is a plain line every ``interval_s`` seconds and at each change of phase. Both name the
+    season, the phase it is in (collecting, updating, validating, checkpointing;
+    ``training/lifecycle.py``) with the phase's elapsed time; while collecting, its env steps
+    (all seeds and envs) and steps/s and the episodes finished in the season with their mean
+    score (over all seeds); then the last validation score, the run's ETA and this process's
+    resident memory. The run's watchdog calls :meth:`refresh` every second, so a long update
+    or compile still shows a line every ``interval_s``.
 
     The ETA comes from the measured wall time of whole seasons (collection, update and
     validation; the mean of the last three finished in this process), prorated for the
@@ -251,8 +273,14 @@ class RunProgress:
         self.update(0, 0, math.nan)
 
     def set_phase(self, phase: str) -> None:
-        """The running season is now in ``phase`` (shown at the next line)."""
-        self._phase, self._phase_start = phase, self.clock()
+        """The running season is now in ``phase``: shown at once, so a log says when each
+        phase began (collection's start is shown by :meth:`start_season`)."""
+        with self._lock:
+            if phase == self._phase:
+                return
+            self._phase, self._phase_start = phase, self.clock()
+            self._last_shown = -math.inf
+        self.refresh()
 
     def eta_seconds(self, steps_done: int) -> float | None:
         """Seconds left in the run with ``steps_done`` of the running season's env steps."""

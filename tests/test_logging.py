@@ -3,6 +3,8 @@
 import csv
 import io
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -141,6 +143,22 @@ def test_tensorboard_resume_marks_the_purge_step(tmp_path):
     assert (3, "START") in read_session_logs(path)
 
 
+def test_a_season_of_scalars_is_on_disk_when_write_season_returns(tmp_path):
+    """A process killed right after ``write_season`` (as after its checkpoint) keeps every
+    scalar: a queue written later by a thread (tensorboardX's SummaryWriter) lost some."""
+    code = (
+        "import os, sys, numpy as np; from jaxvis.logging import TensorBoardWriter; "
+        "w = TensorBoardWriter(sys.argv[1], purge_step=4); "
+        "w.write_season(4, {f'm{i}': np.array([i, -i]) for i in range(23)}); os._exit(0)"
+    )
+    subprocess.run([sys.executable, "-c", code, str(tmp_path / "tb")], check=True)
+    for seed, sign in ((0, 1), (1, -1)):
+        (path,) = (tmp_path / "tb" / f"seed_{seed}").glob("events.out.tfevents.*")
+        scalars = read_event_scalars(path)
+        assert scalars == {f"m{i}": [(4, float(sign * i))] for i in range(23)}
+        assert read_session_logs(path) == [(4, "START")]
+
+
 def read_session_logs(path) -> list[tuple[int, str]]:
     from tensorboardX.proto import event_pb2
 
@@ -202,15 +220,18 @@ def test_progress_on_a_pipe_shows_eta_running_score_and_a_line_per_season():
     clock.now = 119.0
     progress.update(1000, 10, 0.5)  # 9 s < 10 s: throttled
     clock.now = 120.0
-    progress.set_phase("updating")
+    progress.set_phase("updating")  # a new phase: shown at once
     clock.now = 127.0
-    progress.refresh()  # 17 s since the last line: shown, 7 s into the update
-    clock.now = 130.0  # collection ended at 120 s; the update and validation took 10 s more
+    progress.refresh()  # 7 s < 10 s: throttled
+    clock.now = 131.0
+    progress.refresh()  # shown: 11 s into the update
+    clock.now = 132.0  # collection ended at 120 s; the update and validation took 12 s more
     progress.finish_season(0.5, 0.25, 10)
-    progress.start_season(1)  # not shown: 3 s since the last line
-    clock.now = 140.0
-    progress.update(500, 3, 1.0)  # shown; seasons take 30 s: 20 s left in this one, 30 after
-    clock.now = 145.0
+    progress.start_season(1)  # not shown: 1 s since the last line
+    progress.set_phase("collecting")  # the phase it is in: nothing new to show
+    clock.now = 142.0
+    progress.update(500, 3, 1.0)  # shown; seasons take 32 s: 22 s left in this one, 32 after
+    clock.now = 147.0
     progress.start_season(2)  # not shown: 5 s since the last line (short seasons stay quiet)
     progress.close()
     assert stream.getvalue().splitlines() == [
@@ -218,10 +239,11 @@ def test_progress_on_a_pipe_shows_eta_running_score_and_a_line_per_season():
         "last val nan | ETA -- | 1,234 MB",
         "season 1/3 | collecting 0:10 | 500/1,000 steps | 50.0 steps/s | 6 episodes, score 0.50 "
         "| last val nan | ETA 0:50 | 1,234 MB",
-        "season 1/3 | updating 0:07 | last val nan | ETA 0:54 | 1,234 MB",
-        "season 1/3 done in 0:30 | 10 episodes, score 0.50 | val 0.25 | ETA 1:00",
+        "season 1/3 | updating 0:00 | last val nan | ETA 0:40 | 1,234 MB",
+        "season 1/3 | updating 0:11 | last val nan | ETA 1:02 | 1,234 MB",
+        "season 1/3 done in 0:32 | 10 episodes, score 0.50 | val 0.25 | ETA 1:04",
         "season 2/3 | collecting 0:10 | 500/1,000 steps | 50.0 steps/s | 3 episodes, score 1.00 "
-        "| last val 0.25 | ETA 0:50 | 1,234 MB",
+        "| last val 0.25 | ETA 0:54 | 1,234 MB",
     ]
 
 

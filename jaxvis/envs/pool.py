@@ -101,21 +101,22 @@ def _worker(conn: Connection, env_fns: dict[int, EnvFn]) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     envs = {i: fn() for i, fn in env_fns.items()}
     try:
-        while True:
-            try:
-                command, i, data = conn.recv()
-            except EOFError:  # the parent is gone (it was killed, or stopped in a hurry)
-                break
-            if command == "close":
-                break
-            try:
-                conn.send(("ok", i, _serve(envs[i], command, data)))
-            except Exception:  # noqa: BLE001  (reported to the parent, which raises)
-                conn.send(("error", i, traceback.format_exc()))
+        with contextlib.suppress(EOFError, BrokenPipeError, ConnectionResetError):
+            _serve_forever(conn, envs)  # until "close", or the parent is gone (killed)
     finally:
         for env in envs.values():
             env.close()
         conn.close()
+
+
+def _serve_forever(conn: Connection, envs: dict[int, gym.Env]) -> None:
+    while (message := conn.recv())[0] != "close":
+        command, i, data = message
+        try:
+            result = ("ok", i, _serve(envs[i], command, data))
+        except Exception:  # noqa: BLE001  (reported to the parent, which raises)
+            result = ("error", i, traceback.format_exc())
+        conn.send(result)
 
 
 def _serve(env: gym.Env, command: str, data: Any) -> tuple:

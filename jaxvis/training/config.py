@@ -451,10 +451,13 @@ def method_key(config: RunConfig) -> str:
 
 
 def write_config(config: RunConfig, run_dir: str | Path) -> Path:
-    """Writes ``run_dir/config.json`` (creating ``run_dir``) and returns its path."""
+    """Writes ``run_dir/config.json`` (creating ``run_dir``) and returns its path; atomically,
+    so a run killed as it starts never leaves half a config that ``--resume`` would refuse."""
     path = Path(run_dir) / CONFIG_FILENAME
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(config_to_dict(config), indent=2) + "\n")
+    temporary = path.with_name(path.name + ".tmp")
+    temporary.write_text(json.dumps(config_to_dict(config), indent=2) + "\n")
+    os.replace(temporary, path)
     return path
 
 

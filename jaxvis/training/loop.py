@@ -205,7 +205,6 @@ class Trainer:
         """
         counters = counters or self.counters
         with self.guard.lock:
-            phase = self.guard.phase
             self.guard.set_phase("checkpointing")
             try:
                 meta = {"counters": counters.to_meta()}
@@ -216,7 +215,6 @@ class Trainer:
                 path = self.checkpoints.directory / str(counters.season)
                 raise WriteFailed(path, error) from error
             self.saved_season = counters.season
-            self.guard.set_phase(phase)
 
     def last_word(self, reason: BaseException, locked: bool) -> tuple[int, str]:
         """The watchdog's stop (``training/lifecycle.py``): saves the last finished season
