@@ -104,7 +104,8 @@ def test_a_deadline_stops_at_a_season_boundary_and_resume_continues_exactly(tmp_
 def test_a_second_run_loads_its_programs_from_the_compilation_cache(tmp_path):
     """Two runs of one config with --compile-cache DIR, each in a fresh process: the first
     fills DIR and loads nothing from it, the second loads season 0's programs from it
-    (``cache_hits``) and compiles for less time (``compile_s``)."""
+    (``cache_hits``). (That it then compiles for less time is a timing, which varies with the
+    machine's load: a figure for ``benchmarks/``, not a test.)"""
     cache = tmp_path / "cache"
     rows, entries = [], []
     for name in ("first", "second"):
@@ -115,12 +116,10 @@ def test_a_second_run_loads_its_programs_from_the_compilation_cache(tmp_path):
         rows.append(read_metrics(tmp_path / name)[0])
         entries.append(len(list(cache.glob("*-cache"))))
     hits = [int(float(r["cache_hits"])) for r in rows]
-    compile_s = [float(r["compile_s"]) for r in rows]
     # Programs under MIN_COMPILE_SECONDS are not written, so the second run still compiles
-    # those (the ratio of compile seconds varies around 0.5 on this config).
+    # those, and may write some that compiled slower this time.
     assert hits[0] == 0 and entries[0] > 0, (hits, entries)
     assert hits[1] > 0, (hits, entries)
-    assert 0 < compile_s[1] < compile_s[0], compile_s
 
 
 @pytest.mark.slow
