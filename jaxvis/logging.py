@@ -267,9 +267,11 @@ class RunProgress:
             self._live.start()
 
     def start_season(self, season: int) -> None:
-        """Season ``season`` (0-based) starts now (shown at once only for the run's first)."""
-        self.season, self._season_start = season, self.clock()
-        self._phase, self._phase_start = "collecting", self._season_start
+        """Season ``season`` (0-based) starts now, collecting: shown at once, as every phase."""
+        with self._lock:
+            self.season, self._season_start = season, self.clock()
+            self._phase, self._phase_start = "collecting", self._season_start
+            self._last_shown = -math.inf
         self.update(0, 0, math.nan)
 
     def set_phase(self, phase: str) -> None:

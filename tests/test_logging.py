@@ -206,9 +206,10 @@ class FakeClock:
 
 def test_progress_on_a_pipe_shows_eta_running_score_and_a_line_per_season():
     """Plain lines every interval with the phase, the ETA, the season's running score and the
-    resident memory; the ETA is extrapolated from the collection rate until a whole season
-    (update and validation included) has been timed, then from that. A refresh (the
-    watchdog's, every second) shows the phase that is running, with its elapsed time."""
+    resident memory, and a line at each new season and phase; the ETA is extrapolated from the
+    collection rate until a whole season (update and validation included) has been timed,
+    then from that. A refresh (the watchdog's, every second) shows the phase that is running,
+    with its elapsed time."""
     stream, clock = io.StringIO(), FakeClock()
     progress = RunProgress(3, 1000, stream=stream, interval_s=10.0, clock=clock,
                            memory=lambda: 1234.4)  # fmt: skip
@@ -227,12 +228,12 @@ def test_progress_on_a_pipe_shows_eta_running_score_and_a_line_per_season():
     progress.refresh()  # shown: 11 s into the update
     clock.now = 132.0  # collection ended at 120 s; the update and validation took 12 s more
     progress.finish_season(0.5, 0.25, 10)
-    progress.start_season(1)  # not shown: 1 s since the last line
+    progress.start_season(1)  # a new season: shown at once
     progress.set_phase("collecting")  # the phase it is in: nothing new to show
     clock.now = 142.0
     progress.update(500, 3, 1.0)  # shown; seasons take 32 s: 22 s left in this one, 32 after
     clock.now = 147.0
-    progress.start_season(2)  # not shown: 5 s since the last line (short seasons stay quiet)
+    progress.update(700, 4, 1.0)  # 5 s < 10 s: throttled
     progress.close()
     assert stream.getvalue().splitlines() == [
         "season 1/3 | collecting 0:00 | 0/1,000 steps | 0.0 steps/s | 0 episodes, score nan | "
@@ -242,6 +243,8 @@ def test_progress_on_a_pipe_shows_eta_running_score_and_a_line_per_season():
         "season 1/3 | updating 0:00 | last val nan | ETA 0:40 | 1,234 MB",
         "season 1/3 | updating 0:11 | last val nan | ETA 1:02 | 1,234 MB",
         "season 1/3 done in 0:32 | 10 episodes, score 0.50 | val 0.25 | ETA 1:04",
+        "season 2/3 | collecting 0:00 | 0/1,000 steps | 0.0 steps/s | 0 episodes, score nan | "
+        "last val 0.25 | ETA 1:04 | 1,234 MB",
         "season 2/3 | collecting 0:10 | 500/1,000 steps | 50.0 steps/s | 3 episodes, score 1.00 "
         "| last val 0.25 | ETA 0:54 | 1,234 MB",
     ]
