@@ -4,9 +4,14 @@
 # probe_mechanism.yaml. Tested by
 #     python experiments/plot.py docs/runs/probe_mechanism/* --claims experiments/claims_probe.yaml
 # The paper made these claims on Kuka; here they ask whether the mechanism they credit works
-# on a task built for it.
+# on a task built for it. Its Kuka gaps are no figure for this task, so no claim here has a
+# reported_gap (experiments/claims.yaml) and none gets a TOST.
 metric: train_cumulative  # the last season's cumulative training success (mean_season_score)
-secondary: val_last5      # the mean validation score of the last 5 seasons
+# Secondary, tested as the primary is and Holm-adjusted with it: the mean season_score of the
+# last 5 seasons (95-99), chosen after the study's primary results were in and written here
+# before its secondary was computed, as for the Kuka headline. The validation score is
+# descriptive (table.md).
+secondary: season_last5
 claims:
   - claim: "IPG+HER (future) beats IPG on the probe"
     env: jaxvis/ImageReachGoalEasy-v0

@@ -17,7 +17,11 @@ Writes into ``--out``:
 - ``curves.png``: the training panel (``--metric``, by default the cumulative mean season score
   ``mean_season_score``, the paper's quantity) and the validation panel (``val_score``) against
   env steps per seed, one line per method (the mean over seeds) with its 95 % band, on one
-  shared y-axis: "success rate" on the success envs (Kuka, ImageReach), else "return". Runs of
+  shared y-axis: "success rate" on the success envs (Kuka, ImageReach), else "return". The
+  training band is the interval across seeds; on the success envs the validation band is the
+  95 % Wilson interval of the season's episodes of all seeds pooled (binomial at that count:
+  one seed's few validation episodes a season make the curve descriptive), else the interval
+  across seeds; the panel titles say which. Runs of
   algo ``random`` or ``zero`` and the ``--chance`` runs are dashed grey horizontal lines at their
   chance level, their score over all their episodes, training and validation pooled (on the
   score panels only: not on a ``--metric`` that is no score).
@@ -34,12 +38,17 @@ Writes into ``--out``:
   log the column). Differences between seeds of a method, and how each seed's update
   changed as it learned, read from this table.
 - ``claims.md`` (with ``--claims FILE``, printed too): for each claim of the file (an ordered
-  pair of methods, e.g. ``experiments/claims.yaml``) the difference of means ``better - worse``
-  with its 95 % Welch interval, P(better > worse) with a stratified-bootstrap interval, the
-  seeds per side, the minimum detectable difference at 80 % power, the Welch p-value
-  Holm-adjusted over the claims with data, and a verdict: *supported* / *contradicted* (Holm
-  p < 0.05 and a positive / negative difference), *not resolved (better - worse < X at 95 %)*
-  (X: the interval's upper bound) or *no data* (a side without a run or with < 2 seeds).
+  pair of methods, e.g. ``experiments/claims.yaml``) and each of its metrics (the primary and
+  the secondary) the difference of means ``better - worse`` with its 95 % Welch interval,
+  P(better > worse) with a stratified-bootstrap interval, the seeds per side, the minimum
+  detectable difference at 80 % power at those seeds, the paper's gap (the claim's
+  ``reported_gap``) and the seeds a side that would detect it at the pooled seed SD, the Welch
+  p-value of no difference and the TOST p-value of ``|better - worse| < gap``, all
+  Holm-adjusted in one family over the claims with data, and a verdict: *supported* /
+  *contradicted* (difference Holm p < 0.05 and a positive / negative difference), *paper's gap
+  excluded (< X)* (TOST Holm p < 0.05; X: the 90 % Welch interval's largest |bound|; it can
+  join either of the two before), *not resolved (better - worse < X at 95 %)* (neither; X: the
+  95 % interval's upper bound) or *no data* (a side without a run or with < 2 seeds).
 
 ``--reported LABEL=VALUE@SEASON`` (repeatable) sets a figure a paper reported for a method
 beside its runs, on the training metric: a hollow marker in the method's colour at that
@@ -88,11 +97,14 @@ COLUMNS = (CUMULATIVE, VALIDATION, SEASON, EPISODES)  # read from every run, bes
 SUCCESS_ENVS = ("jaxvis/KukaDiverseObject", "jaxvis/ImageReach")  # score = success rate
 CONFIDENCE = 0.95
 POWER = 0.8
-SEEDS_LIMIT = 1000  # "seeds to detect" beyond this reads "> 1000"
+SEEDS_LIMIT = 1000  # seeds a side for the paper's gap beyond this read "> 1000"
 ALPHA = 0.05  # a claim's Holm-adjusted p-value must be below it
+TOST_CONFIDENCE = 1.0 - 2.0 * ALPHA  # the Welch interval a TOST at ALPHA inverts: 90 %
+LAST_COLUMNS = {"val_last": VALIDATION, "season_last": SEASON}  # metric prefix -> its column
 MAX_CURVES = 5  # more methods in one figure make the bands unreadable
 MAX_TICKS = 12  # up to this many season ends get a tick each
 PANEL_TITLES = {"mean_season_score": "training: cumulative mean season score (mean_season_score)"}
+SEEDS_BAND = "95 % CI across seeds"  # a curve's band, unless binomial
 INTERVAL_NAMES = {
     "t": "95 % Student-t CI across seeds",
     "bootstrap": "95 % bootstrap-t CI across seeds",
@@ -104,7 +116,12 @@ LINESTYLES = ("-", "-.", ":")  # dashed is the chance lines'
 REPORTED_STYLE = {"linestyle": "none", "markersize": 10, "markerfacecolor": "none",
                   "markeredgewidth": 1.8, "zorder": 4}  # fmt: skip
 CLAIM_KEYS = ("claim", "env", "better", "worse", "source")
+GAP_KEY = "reported_gap"  # optional: the paper's better - worse, the TOST's margin
 SPEC_KEYS = ("metric", "secondary", "claims")
+CLAIM_COLUMNS = ["claim", "env", "better", "worse", "metric", "better - worse [95 % CI]",
+                 "P(better > worse) [95 % CI]", "MDD (80 % power)", "paper's gap",
+                 "seeds a side for the paper's gap", "Holm p (difference)", "Holm p (TOST)",
+                 "verdict", "source"]  # fmt: skip
 
 
 class RunDir(NamedTuple):
@@ -142,6 +159,7 @@ class Claim(NamedTuple):
     better: tuple[str, ...]  # accepted method labels
     worse: tuple[str, ...]
     source: str
+    gap: float | None  # the paper's reported better - worse (> 0), None when it gives none
 
 
 class Reported(NamedTuple):
@@ -169,7 +187,10 @@ class Comparison(NamedTuple):
     improvement: float
     improvement_ci: tuple[float, float]
     mdd: float
-    seeds_needed: int | None  # seeds per side to detect a true difference this large, or None
+    gap: float | None  # the TOST margin: the paper's reported better - worse
+    tost_p: float  # nan without a gap
+    bound: float  # X: the largest |bound| of the TOST's 90 % Welch interval
+    seeds_for_gap: int | None  # seeds a side to detect the paper's gap (None: none, or > limit)
 
 
 # ---------------------------------------------------------------------------- reading, pooling
@@ -345,30 +366,40 @@ def finite_seeds(values: np.ndarray) -> np.ndarray:
 
 def check_metric(name: str) -> str:
     """``name`` if it is a claims metric, else ValueError naming the allowed ones."""
-    if name == TRAIN or re.fullmatch(r"val_last[1-9]\d*", str(name)):
+    if name == TRAIN or re.fullmatch(r"(val|season)_last[1-9]\d*", str(name)):
         return name
     raise ValueError(
-        f"unknown metric {name!r}; allowed: {TRAIN!r} (the last season's {CUMULATIVE}) or"
-        " 'val_lastK' (the mean val_score of the last K >= 1 seasons)"
+        f"unknown metric {name!r}; allowed: {TRAIN!r} (the last season's {CUMULATIVE}),"
+        f" 'val_lastK' or 'season_lastK' (the mean {VALIDATION} or {SEASON} of the last"
+        " K >= 1 seasons)"
     )
+
+
+def last_seasons(metric: str) -> tuple[str, int]:
+    """``val_lastK`` / ``season_lastK`` -> ``(column, K)``: the column averaged, and K."""
+    prefix, last = re.fullmatch(r"(\w+_last)(\d+)", metric).groups()
+    return LAST_COLUMNS[prefix], int(last)
 
 
 def metric_scores(method: Method, metric: str) -> np.ndarray:
     """``[seeds']`` per-seed final scores: ``train_cumulative`` = the last season's
-    ``mean_season_score``; ``val_lastK`` = the mean ``val_score`` of the last K seasons."""
+    ``mean_season_score``; ``val_lastK`` / ``season_lastK`` = the mean ``val_score`` /
+    ``season_score`` of the last K seasons (a season without a value left out)."""
     if metric == TRAIN:
         return finite_seeds(method.curves[CUMULATIVE][:, -1:])
-    last = int(metric.removeprefix("val_last"))
-    return finite_seeds(method.curves[VALIDATION][:, -last:])
+    column, last = last_seasons(metric)
+    return finite_seeds(method.curves[column][:, -last:])
 
 
 def describe_metric(metric: str, seasons: int) -> str:
     """What ``metric`` measures, for ``seasons`` recorded seasons."""
     if metric == TRAIN:
         return f"the last season's `{CUMULATIVE}` (cumulative training success) per seed"
-    last = int(metric.removeprefix("val_last"))
-    used = "" if last <= seasons else f"; all {seasons} here"
-    return f"the mean `{VALIDATION}` of the last {last} seasons per seed{used}"
+    column, last = last_seasons(metric)
+    if last > seasons:
+        return f"the mean `{column}` of the last {last} seasons per seed; all {seasons} here"
+    span = f"season {seasons - 1}" if last == 1 else f"seasons {seasons - last}-{seasons - 1}"
+    return f"the mean `{column}` of the last {last} seasons per seed ({span})"
 
 
 def interval(scores: np.ndarray, reps: int) -> stats.Interval:
@@ -418,16 +449,22 @@ def pooled_sd(x: np.ndarray, y: np.ndarray) -> float:
     return float(np.sqrt(squares / (x.size + y.size - 2)))
 
 
-def compare(x: np.ndarray, y: np.ndarray, reps: int) -> Comparison:
-    """Tests of ``mean(x) - mean(y)`` for per-seed scores ``x`` ``[n_x]``, ``y`` ``[n_y]``."""
+def compare(x: np.ndarray, y: np.ndarray, reps: int, gap: float | None) -> Comparison:
+    """Tests of ``mean(x) - mean(y)`` for per-seed scores ``x`` ``[n_x]``, ``y`` ``[n_y]``:
+    the difference test, and with the paper's ``gap`` the TOST at that margin and the seeds a
+    side that detect a true difference of ``gap`` at the pooled seed SD."""
     difference, diff_interval = stats.difference_interval(x, y, CONFIDENCE)
     improvement = stats.probability_of_improvement(x[:, None], y[:, None])
     improvement_ci = stats.probability_of_improvement_ci(x[:, None], y[:, None], reps, CONFIDENCE)
     sd = pooled_sd(x, y)
     mdd = stats.minimum_detectable_difference(sd, x.size, y.size, CONFIDENCE, POWER)
-    needed = stats.seeds_to_detect(difference, sd, CONFIDENCE, POWER, SEEDS_LIMIT)
-    p_value = stats.welch_p_value(x, y)
-    return Comparison(x, y, difference, diff_interval, p_value, improvement, improvement_ci, mdd,
+    low, high, _ = stats.difference_interval(x, y, TOST_CONFIDENCE)[1]
+    tost_p, needed = np.nan, None
+    if gap is not None:
+        tost_p = stats.tost_p_value(x, y, gap)
+        needed = stats.seeds_to_detect(gap, sd, CONFIDENCE, POWER, SEEDS_LIMIT)
+    return Comparison(x, y, difference, diff_interval, stats.welch_p_value(x, y), improvement,
+                      improvement_ci, mdd, gap, tost_p, max(abs(low), abs(high)),
                       needed)  # fmt: skip
 
 
@@ -586,21 +623,53 @@ def claim_comparison(
     if not all(sides):
         return "no data"
     x, y = (metric_scores(side[0], metric) for side in sides)
-    return compare(x, y, reps) if min(x.size, y.size) >= 2 else "no data"
+    return compare(x, y, reps, claim.gap) if min(x.size, y.size) >= 2 else "no data"
 
 
-def verdict(comparison: Comparison, adjusted_p: float) -> str:
-    """supported / contradicted at Holm-adjusted p < ALPHA, else not resolved with the bound."""
-    if adjusted_p < ALPHA:
-        return "supported" if comparison.difference > 0 else "contradicted"
+def verdict(comparison: Comparison, p_difference: float, p_tost: float) -> str:
+    """The Holm-adjusted tests' verdicts, joined: supported / contradicted (the difference
+    test, by the difference's sign) and paper's gap excluded (the TOST, X its interval's
+    largest |bound|); both can hold. Not resolved, with the 95 % upper bound, when neither
+    rejects at ALPHA."""
+    verdicts = []
+    if p_difference < ALPHA:
+        verdicts.append("supported" if comparison.difference > 0 else "contradicted")
+    if p_tost < ALPHA:  # nan (no reported gap) never is
+        verdicts.append(f"paper's gap excluded (< {comparison.bound:.3f})")
+    if verdicts:
+        return "; ".join(verdicts)
     return f"not resolved (better - worse < {comparison.interval.high:.3f} at 95 %)"
 
 
-def difference_cell(comparison: Comparison | str) -> str:
-    if isinstance(comparison, str):
-        return "n/a"
+def difference_cell(comparison: Comparison) -> str:
     low, high, _ = comparison.interval
     return f"{comparison.difference:+.3f} [{low:+.3f}, {high:+.3f}]"
+
+
+def p_cell(p: float) -> str:
+    """A p-value to 3 decimals, ``< 0.001`` below that, ``n/a`` for nan."""
+    if np.isnan(p):
+        return "n/a"
+    return "< 0.001" if p < 0.001 else f"{p:.3f}"
+
+
+def tested_cells(comparison: Comparison, p_difference: float, p_tost: float) -> list[str]:
+    """The cells of a comparison, from its difference to its verdict (Holm-adjusted ``p``)."""
+    low, high = comparison.improvement_ci
+    if comparison.gap is None:
+        gap = ["n/a", "n/a"]
+    else:
+        needed = comparison.seeds_for_gap
+        gap = [f"{comparison.gap:+.3f}", f"> {SEEDS_LIMIT}" if needed is None else str(needed)]
+    return [
+        difference_cell(comparison),
+        f"{comparison.improvement:.2f} [{low:.2f}, {high:.2f}]",
+        f"{comparison.mdd:.3f}",
+        *gap,
+        p_cell(p_difference),
+        p_cell(p_tost),
+        verdict(comparison, p_difference, p_tost),
+    ]
 
 
 def side_cell(side: list[Method], scores: np.ndarray | None) -> str:
@@ -610,68 +679,74 @@ def side_cell(side: list[Method], scores: np.ndarray | None) -> str:
     return f"{side[0].label} (n={len(side[0].seeds) if scores is None else scores.size})"
 
 
-def claims_header(spec: ClaimsSpec, seasons: int, reps: int, tested: int) -> list[str]:
+def claims_header(spec: ClaimsSpec, seasons: int, reps: int, tests: int) -> list[str]:
     """Markdown lines: what the metrics, columns and verdicts mean, and the table's head."""
     metrics = f"Primary metric `{spec.metric}`: {describe_metric(spec.metric, seasons)}."
     if spec.secondary:
         metrics += (
             f" Secondary `{spec.secondary}`: {describe_metric(spec.secondary, seasons)}"
-            " (descriptive: difference and interval only, no verdict)."
+            " (registered in the claims file; tested as the primary is, in the same Holm"
+            " family)."
         )
-    family = f"{tested} claim{'' if tested == 1 else 's'} with data"
-    columns = ["claim", "env", "better", "worse", f"better - worse [95 % CI] ({spec.metric})"]
-    columns += ["P(better > worse) [95 % CI]", "MDD (80 % power)", "seeds to detect"]
-    columns += ["Holm p", "verdict"]
-    columns += [f"better - worse [95 % CI] ({spec.secondary})"] if spec.secondary else []
-    columns.append("source")
     return [
         metrics,
         "",
         "better - worse: the difference of the means over seeds with its 95 % Welch t interval"
         " (not adjusted for multiplicity); P(better > worse): the probability of improvement"
         f" with its 95 % stratified-bootstrap interval ({reps} resamples; descriptive,"
-        " uncorrected); n: seeds per side; MDD: the minimum detectable difference of a"
-        " two-sided 5 % test at 80 % power, from the pooled seed SD; seeds to detect: the"
-        " seeds per side at which the MDD falls to the observed difference (how many seeds"
-        " would detect a true difference of this size, unadjusted); Holm p: the two-sided"
-        f" Welch p-value, Holm-adjusted over the {family}. Verdict: *supported* /"
-        " *contradicted* = Holm p < 0.05 and a positive / negative difference; *not resolved"
-        " (better - worse < X at 95 %)* = otherwise, X the upper bound of the interval; *no"
-        " data* = a side has no run or fewer than 2 seeds.",
+        " uncorrected); n: seeds per side; MDD: the minimum detectable difference of the"
+        " two-sided 5 % test at 80 % power at these seeds, from the pooled seed SD; paper's"
+        f" gap: the better - worse the paper reports (the claims file's `{GAP_KEY}`), the"
+        " TOST's margin on every metric; seeds a side for the paper's gap: the fewest seeds"
+        " per side whose MDD at the pooled seed SD is at most the paper's gap; Holm p"
+        " (difference): the two-sided Welch test of better - worse = 0; Holm p (TOST): the two"
+        " one-sided Welch tests of |better - worse| < the paper's gap; both Holm-adjusted"
+        f" together, over the {tests} tests of this table. Verdict: *supported* /"
+        " *contradicted* = Holm p (difference) < 0.05 and a positive / negative difference;"
+        " *paper's gap excluded (< X)* = Holm p (TOST) < 0.05, X the largest absolute bound of"
+        " the 90 % Welch interval (the one the TOST inverts, unadjusted), so |better - worse| <"
+        " X; both can hold; *not resolved (better - worse < X at 95 %)* = neither, X the 95 %"
+        " interval's upper bound; *no data* = a side has no run or fewer than 2 seeds.",
         "",
-        "| " + " | ".join(columns) + " |",
-        "|" + "---|" * len(columns),
+        "| " + " | ".join(CLAIM_COLUMNS) + " |",
+        "|" + "---|" * len(CLAIM_COLUMNS),
     ]
 
 
-def claims_table(spec: ClaimsSpec, methods: list[Method], reps: int) -> list[str]:
-    """Markdown lines: every claim of ``spec`` tested on ``methods``, Holm over those with
-    data."""
-    primary = [claim_comparison(claim, methods, spec.metric, reps) for claim in spec.claims]
-    tested = [c for c in primary if not isinstance(c, str)]
-    adjusted = iter(stats.holm([c.p_value for c in tested]) if tested else [])
-    seasons = methods[0].curves[VALIDATION].shape[1]
-    lines = claims_header(spec, seasons, reps, len(tested))
-    for claim, comparison in zip(spec.claims, primary, strict=True):
-        better, worse = claim_sides(claim, methods)
-        x, y = (None, None) if isinstance(comparison, str) else (comparison.x, comparison.y)
-        cells = [claim.text, claim.env, side_cell(better, x), side_cell(worse, y)]
-        cells.append(difference_cell(comparison))
-        if isinstance(comparison, str):
-            cells += ["n/a", "n/a", "n/a", "n/a", comparison]
+def claim_rows(
+    claim: Claim, methods: list[Method], metrics: list[str], results: list, adjusted: Iterable
+) -> list[str]:
+    """Markdown lines of one claim: a row per metric of ``results`` (its comparisons), one
+    when no metric has data; ``adjusted`` yields each comparison's Holm p-values in turn."""
+    better, worse = claim_sides(claim, methods)
+    if all(isinstance(result, str) for result in results):
+        metrics, results = [" / ".join(metrics)], results[:1]
+    lines = []
+    for metric, result in zip(metrics, results, strict=True):
+        x, y = (None, None) if isinstance(result, str) else (result.x, result.y)
+        cells = [claim.text, claim.env, side_cell(better, x), side_cell(worse, y), metric]
+        if isinstance(result, str):
+            cells += ["n/a"] * 7 + [result]
         else:
-            p, (low, high) = next(adjusted), comparison.improvement_ci
-            cells += [f"{comparison.improvement:.2f} [{low:.2f}, {high:.2f}]"]
-            needed = comparison.seeds_needed
-            cells += [
-                f"{comparison.mdd:.3f}",
-                f"> {SEEDS_LIMIT}" if needed is None else str(needed),
-            ]
-            cells += [f"{p:.3f}", verdict(comparison, p)]
-        if spec.secondary:
-            cells.append(difference_cell(claim_comparison(claim, methods, spec.secondary, reps)))
-        cells.append(claim.source)
-        lines.append("| " + " | ".join(cells) + " |")
+            cells += tested_cells(result, *next(adjusted))
+        lines.append("| " + " | ".join([*cells, claim.source]) + " |")
+    return lines
+
+
+def claims_table(spec: ClaimsSpec, methods: list[Method], reps: int) -> list[str]:
+    """Markdown lines: every claim of ``spec`` tested on ``methods`` on the primary and the
+    secondary metric, and Holm over every test of the claims with data: the difference tests
+    and the TOSTs of both metrics form one family, so its family-wise error holds for every
+    verdict together."""
+    metrics = [spec.metric] + ([spec.secondary] if spec.secondary else [])
+    results = [[claim_comparison(c, methods, m, reps) for m in metrics] for c in spec.claims]
+    tested = [result for row in results for result in row if not isinstance(result, str)]
+    adjusted = stats.holm([c.p_value for c in tested] + [c.tost_p for c in tested])
+    pairs = iter(zip(adjusted[: len(tested)], adjusted[len(tested) :], strict=True))
+    seasons = methods[0].curves[VALIDATION].shape[1]
+    lines = claims_header(spec, seasons, reps, int(np.isfinite(adjusted).sum()))
+    for claim, row in zip(spec.claims, results, strict=True):
+        lines += claim_rows(claim, methods, metrics, row, pairs)
     return lines
 
 
@@ -684,18 +759,32 @@ def label_list(value: object, where: str) -> tuple[str, ...]:
 
 
 def parse_claim(entry: object, where: str) -> Claim:
-    """One ``claims:`` entry, a mapping with exactly CLAIM_KEYS."""
+    """One ``claims:`` entry, a mapping with CLAIM_KEYS and, optionally, GAP_KEY."""
     if not isinstance(entry, dict):
         raise ValueError(f"{where} is {entry!r}; allowed: a mapping with keys {CLAIM_KEYS}")
     for key in CLAIM_KEYS:
         if key not in entry:
             raise ValueError(f"{where} lacks the key {key!r} (needed: {', '.join(CLAIM_KEYS)})")
-    unknown = sorted(set(entry) - set(CLAIM_KEYS))
+    allowed = (*CLAIM_KEYS, GAP_KEY)
+    unknown = sorted(set(entry) - set(allowed))
     if unknown:
-        raise ValueError(f"{where} has unknown keys {unknown}; allowed: {', '.join(CLAIM_KEYS)}")
+        raise ValueError(f"{where} has unknown keys {unknown}; allowed: {', '.join(allowed)}")
     better = label_list(entry["better"], f"{where}.better")
     worse = label_list(entry["worse"], f"{where}.worse")
-    return Claim(str(entry["claim"]), str(entry["env"]), better, worse, str(entry["source"]))
+    gap = reported_gap(entry.get(GAP_KEY), f"{where}.{GAP_KEY}")
+    return Claim(str(entry["claim"]), str(entry["env"]), better, worse, str(entry["source"]), gap)
+
+
+def reported_gap(value: object, where: str) -> float | None:
+    """A claim's optional paper's gap: None, or a number > 0 (a TOST margin must be)."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value < np.inf:
+        raise ValueError(
+            f"{where} is {value!r}; allowed: a number > 0, the paper's better - worse on the"
+            " primary metric"
+        )
+    return float(value)
 
 
 def read_claims(path: Path) -> ClaimsSpec:
@@ -767,10 +856,34 @@ def draw_chance(ax, chance: list[Method], vertical: bool = False) -> None:
         )
 
 
-def draw_curve(ax, index: int, method: Method, column: str, reps: int) -> np.ndarray:
-    """``method``'s mean of ``column`` per season with its band; returns the x values
-    ``[seasons]``, the env steps per seed at each season's end."""
-    mean, low, high = season_band(method.curves[column], reps)
+def binomial_band(method: Method) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(mean, low, high)``, each ``[seasons]``: the validation success rate of each season,
+    its seeds' episodes pooled, with the 95 % Wilson interval at that episode count.
+
+    A validation season of a success env is ``E = eval_episodes`` Bernoulli episodes a seed,
+    ``val_score * E`` of them successes; pooled over the ``n`` seeds with a score that season,
+    ``k = E sum_i val_i`` of ``n E``, so the mean is the mean over the seeds. At 10 episodes one
+    seed's season has a binomial SD of ``sqrt(p (1-p) / 10)``, about 0.16 near p = 0.4: the
+    per-season curve is descriptive, and this band is the noise of its episode count alone.
+    """
+    values = method.curves[VALIDATION]
+    episodes = float(method.config.eval_episodes)
+    finite = np.isfinite(values)
+    trials = episodes * finite.sum(axis=0)
+    successes = episodes * np.where(finite, values, 0.0).sum(axis=0)
+    low, high = stats.binomial_interval(successes, trials, CONFIDENCE)
+    with np.errstate(invalid="ignore"):  # a season no seed scored: NaN
+        return successes / trials, low, high
+
+
+def draw_curve(
+    ax, index: int, method: Method, column: str, reps: int, binomial: bool = False
+) -> np.ndarray:
+    """``method``'s mean of ``column`` per season with its band, ``binomial_band`` or else the
+    seeds' interval (``season_band``); returns the x values ``[seasons]``, the env steps per
+    seed at each season's end."""
+    band = binomial_band(method) if binomial else season_band(method.curves[column], reps)
+    mean, low, high = band  # each [seasons]
     steps = method.config.season_steps * np.arange(1, mean.size + 1)  # season k ends at k * N
     colour = f"C{index % 10}"
     ax.fill_between(steps, low, high, color=colour, alpha=0.15, linewidth=0, zorder=2)
@@ -800,6 +913,24 @@ def style_score_axis(ax, methods: list[Method], axis: str) -> None:
         getattr(ax, f"set_{axis}lim")(-0.03, 1.03)
 
 
+def validation_title(methods: list[Method], binomial: bool) -> str:
+    """The validation panel's title: its episodes, and which band it draws."""
+    episodes = distinct(method.config.eval_episodes for method in methods)
+    title = f"validation (descriptive): {episodes} deterministic episodes per seed a season"
+    if not binomial:
+        return f"{title}\nband: {SEEDS_BAND}"
+    pooled = distinct(len(m.seeds) * m.config.eval_episodes for m in methods)
+    return f"{title}\nband: binomial 95 % (Wilson) at the seeds' {pooled} episodes pooled"
+
+
+def curve_panels(curves: list[Method], metric: str) -> list[tuple[str, str, bool]]:
+    """The curves figure's panels, ``(column, title, binomial band)``: training, validation."""
+    # Success envs score each episode 0 or 1, so a validation season is binomial.
+    binomial = all(method.config.env.startswith(SUCCESS_ENVS) for method in curves)
+    training = PANEL_TITLES.get(metric, f"training: {metric}") + "\nband: " + SEEDS_BAND
+    return [(metric, training, False), (VALIDATION, validation_title(curves, binomial), binomial)]
+
+
 def plot_curves(
     methods: list[Method],
     chance: list[Method],
@@ -819,17 +950,14 @@ def plot_curves(
             file=sys.stderr,
         )
     figure, axes = new_figure((11, 4.8), text)
-    episodes = distinct(method.config.eval_episodes for method in methods)
-    panels = (
-        (metric, PANEL_TITLES.get(metric, f"training: {metric}")),
-        (VALIDATION, f"validation: {episodes} deterministic episodes per season"),
-    )
     season = distinct(method.config.season_steps for method in methods)
-    for ax, (column, title) in zip(axes, panels, strict=True):
-        ends = {int(x) for i, m in enumerate(curves) for x in draw_curve(ax, i, m, column, reps)}
+    for ax, (column, title, binomial) in zip(axes, curve_panels(curves, metric), strict=True):
+        ends = {int(x) for i, m in enumerate(curves)
+                for x in draw_curve(ax, i, m, column, reps, binomial)}  # fmt: skip
         if column in SCORES:
             draw_chance(ax, chance)
-        ax.set(title=title, xlabel=f"env steps per seed (season = {season} steps)")
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel(f"env steps per seed (season = {season} steps)")
         if len(ends) <= MAX_TICKS:
             ax.set_xticks(sorted(ends))
         ax.grid(alpha=0.3)

@@ -53,6 +53,18 @@ percentile interval covered the true mean only 74 / 84 / 90 % of the time at 3 /
   sqrt(1/n_x + 1/n_y)`` with ``df = n_x + n_y - 2`` (the standard two-sample approximation),
   so a non-significant result reads "no difference larger than the MDD", not "no difference"
   (Colas et al. 2018). 5 vs 5 seeds of SD 0.04 give an MDD of 0.081.
+- **TOST** (two one-sided tests; Schuirmann 1987, with Welch's ``se`` and ``df``): whether the
+  data exclude a difference as large as a margin ``delta > 0`` (e.g. a gap a paper reports).
+  ``p_- = P(T_df >= (d + delta) / se)`` tests ``H0: d <= -delta``, ``p_+ = P(T_df <= (d -
+  delta) / se)`` tests ``H0: d >= delta``, and ``p = max(p_-, p_+)``; ``p < alpha`` exactly
+  when the ``1 - 2 alpha`` Welch interval lies inside ``(-delta, delta)``. A non-significant
+  difference test says only "no difference larger than the MDD"; a significant TOST says the
+  margin itself is excluded.
+- **Wilson interval** (Wilson 1927) of a binomial proportion, ``k`` successes in ``n`` trials:
+  ``(p + z^2/(2n) +- z sqrt(p (1-p)/n + z^2/(4 n^2))) / (1 + z^2/n)`` with ``p = k/n`` and
+  ``z = z_{(1+c)/2}``; unlike ``p +- z sqrt(p (1-p)/n)`` it stays inside [0, 1] and near its
+  nominal coverage at the few episodes of one validation season. It is the sampling noise of
+  the episode count alone: seeds whose success rates differ spread wider.
 - **Holm-Bonferroni** (Holm 1979, "A simple sequentially rejective multiple test procedure"):
   adjusted p-values ``max_{j<=i} min(1, (m - j + 1) p_(j))`` over the sorted ``p_(j)``; they
   control the family-wise error of ``m`` comparisons (several envs or baselines) at any
@@ -476,6 +488,79 @@ def welch_p_value(x: np.ndarray | list, y: np.ndarray | list) -> float:
     if standard_error == 0.0:
         return 1.0 if difference == 0.0 else 0.0
     return float(2.0 * scipy.stats.t.sf(abs(difference) / standard_error, df))
+
+
+def tost_p_value(x: np.ndarray | list, y: np.ndarray | list, margin: float) -> float:
+    """The TOST p-value that ``|mean(x) - mean(y)| < margin``, from Welch's t.
+
+    ``p = max(P(T_df >= (d + margin) / se), P(T_df <= (d - margin) / se))`` with ``d``,
+    ``se`` and ``df`` as in :func:`difference_interval`: each one-sided p-value is
+    ``scipy.stats.ttest_ind(x -+ margin, y, equal_var=False, alternative=...)``'s. ``p <
+    alpha`` exactly when the ``1 - 2 alpha`` Welch interval of ``d`` lies inside ``(-margin,
+    margin)``.
+
+    Args:
+        x: ``[n_x]`` per-seed scores; NaNs are dropped.
+        y: ``[n_y]`` per-seed scores; NaNs are dropped.
+        margin: the equivalence margin ``> 0``, e.g. the gap a paper reports.
+
+    Returns:
+        ``p`` in [0, 1]; nan when either has fewer than 2 finite scores. Both SDs 0: 0.0 when
+        ``|d| < margin``, else 1.0.
+
+    Raises:
+        ValueError: ``x`` or ``y`` empty, not 1-D or with an inf, or ``margin`` not a finite
+            float ``> 0``.
+    """
+    number = not isinstance(margin, bool) and isinstance(margin, float | int | np.number)
+    if not (number and 0 < margin < np.inf):  # also False for NaN
+        raise ValueError(f"margin={margin!r} is not allowed; allowed: a finite float > 0")
+    x_values, y_values = _seed_scores("x", x), _seed_scores("y", y)
+    if x_values.size < 2 or y_values.size < 2:
+        return float("nan")
+    difference, standard_error, df = _welch(x_values, y_values)
+    if standard_error == 0.0:
+        return 0.0 if abs(difference) < margin else 1.0
+    below = scipy.stats.t.sf((difference + margin) / standard_error, df)  # H0: d <= -margin
+    above = scipy.stats.t.cdf((difference - margin) / standard_error, df)  # H0: d >= margin
+    return float(max(below, above))
+
+
+def binomial_interval(
+    successes: np.ndarray | list | float,
+    trials: np.ndarray | list | float,
+    confidence: float = 0.95,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Wilson interval of the success rate ``k / n``, elementwise.
+
+    ``(p + z^2/(2n) +- z sqrt(p (1-p)/n + z^2/(4 n^2))) / (1 + z^2/n)`` with ``p = k/n`` and
+    ``z = Phi^-1((1+c)/2)`` (``scipy.stats.binomtest(k, n).proportion_ci(c, 'wilson')`` for
+    integer ``k``). A fractional ``k`` (a mean score times its episodes) is taken as is.
+
+    Args:
+        successes: ``k``, any shape, ``0 <= k <= n``.
+        trials: ``n``, broadcastable against ``successes``; ``n = 0`` gives NaN bounds.
+        confidence: interval coverage in (0, 1).
+
+    Returns:
+        ``(low, high)``, arrays of the broadcast shape.
+
+    Raises:
+        ValueError: ``confidence`` outside (0, 1), a negative or non-finite ``n``, or a ``k``
+            outside ``[0, n]``.
+    """
+    _check_probability("confidence", confidence)
+    k, n = np.broadcast_arrays(np.asarray(successes, float), np.asarray(trials, float))
+    if not (np.isfinite(n) & (n >= 0)).all():
+        raise ValueError(f"trials={trials!r} is not allowed; allowed: finite counts >= 0")
+    if not ((k >= 0) & (k <= n)).all():  # also False for NaN
+        raise ValueError(f"successes={successes!r} is not allowed; allowed: 0 <= k <= trials")
+    z = float(scipy.stats.norm.ppf((1.0 + confidence) / 2.0))
+    with np.errstate(divide="ignore", invalid="ignore"):  # n = 0: NaN bounds
+        rate = k / n
+        centre = (rate + z**2 / (2 * n)) / (1 + z**2 / n)
+        half = z * np.sqrt(rate * (1 - rate) / n + z**2 / (4 * n**2)) / (1 + z**2 / n)
+    return centre - half, centre + half
 
 
 def _check_seed_count(name: str, count: int) -> None:

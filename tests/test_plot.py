@@ -5,6 +5,7 @@ input."""
 from __future__ import annotations
 
 import importlib.util
+import itertools
 import re
 import subprocess
 import sys
@@ -13,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.stats
 
 from jaxvis import stats
 from jaxvis.training.config import build_run_config, write_config
@@ -293,6 +295,28 @@ def test_chance_level_pools_every_episode_once_and_season_band_and_default_label
         assert plot.default_label(types.SimpleNamespace(algo=algo)) == algo
 
 
+def test_validation_bands_of_success_envs_are_binomial_at_the_pooled_episodes():
+    val = np.array([[0.4, np.nan, 0.0], [0.6, np.nan, 0.1], [0.5, 0.3, np.nan]])
+    config = types.SimpleNamespace(eval_episodes=10, env="jaxvis/ImageReach-v0")
+    method = plot.Method("ipg", config, [0, 1, 2], {"val_score": val})
+    mean, low, high = plot.binomial_band(method)
+    # Season 0: 15 successes in 30 episodes; season 1: 3 in 10 (one seed); season 2: 1 in 20.
+    np.testing.assert_allclose(mean, [0.5, 0.3, 0.05])
+    for season, (k, n) in enumerate(((15, 30), (3, 10), (1, 20))):
+        wilson = scipy.stats.binomtest(k, n).proportion_ci(0.95, method="wilson")
+        assert (low[season], high[season]) == (
+            pytest.approx(wilson.low),
+            pytest.approx(wilson.high),
+        )
+    (_, train, plain), (column, title, binomial) = plot.curve_panels([method], "mean_season_score")
+    assert column == "val_score" and binomial and not plain
+    assert "binomial 95 % (Wilson) at the seeds' 30 episodes pooled" in title
+    assert "10 deterministic episodes per seed" in title and "95 % CI across seeds" in train
+    pendulum = method._replace(config=types.SimpleNamespace(eval_episodes=10, env="Pendulum-v1"))
+    (_, title, binomial) = plot.curve_panels([pendulum], "mean_season_score")[1]
+    assert not binomial and title.endswith("band: 95 % CI across seeds")
+
+
 def test_labels_name_the_threshold_scale_and_tell_blocks_apart_by_their_point(tmp_path):
     median = make_run(tmp_path / "f-median", noisy(0.2, 2), her="future-F",
                       set_values={"her_threshold_scale": "median"})  # fmt: skip
@@ -310,7 +334,7 @@ def test_labels_name_the_threshold_scale_and_tell_blocks_apart_by_their_point(tm
 
 CLAIMS = """\
 metric: train_cumulative
-secondary: val_last2
+secondary: season_last2
 claims:
   - {claim: "ipg beats ppo", env: reach, better: ipg, worse: ppo, source: "Fig. 4"}
   - {claim: "ppo beats ipg", env: jaxvis/ImageReach-v0, better: ppo, worse: ipg, source: "-"}
@@ -318,7 +342,13 @@ claims:
   - {claim: "her beats ipg", env: reach, better: ipg+her future, worse: ipg, source: "Fig. 8"}
   - {claim: "ipg beats ppo on Kuka", env: kuka, better: ipg, worse: ppo, source: "Fig. 4"}
   - {claim: "ipg or sac beats ppo", env: reach, better: [ipg, sac], worse: ppo, source: "-"}
+  - {claim: "sac beats ppo by 0.1", env: reach, better: sac, worse: ppo, reported_gap: 0.1,
+     source: "-"}
+  - {claim: "ipg beats ppo by 1", env: reach, better: ipg, worse: ppo, reported_gap: 1,
+     source: "-"}
 """
+METRICS = ("train_cumulative", "season_last2")
+TESTS = 14  # 5 claims with data x 2 metrics, and 2 of them x 2 metrics with a TOST
 
 
 @pytest.fixture(scope="module")
@@ -333,6 +363,12 @@ def claims_runs(tmp_path_factory) -> list[Path]:
     ]
 
 
+def claim_table(text: str) -> dict[tuple[str, str], dict[str, str]]:
+    """claims.md's rows by (claim, metric), each ``{column: cell}``."""
+    header, *rows = table_rows(text)
+    return {(row[0], row[4]): dict(zip(header, row, strict=True)) for row in rows}
+
+
 def test_claims_give_each_verdict(claims_runs, tmp_path, capsys):
     path = tmp_path / "claims.yaml"
     path.write_text(CLAIMS)
@@ -340,28 +376,78 @@ def test_claims_give_each_verdict(claims_runs, tmp_path, capsys):
     code, printed, _ = run_plot([*claims_runs, "--out", out, "--claims", path], capsys)
     assert code == 0
     text = (out / "claims.md").read_text()
-    assert text in printed and "over the 3 claims with data" in text
-    rows = {row[0]: row for row in table_rows(text)[1:]}
-    assert rows["ipg beats ppo"][9] == "supported"
-    assert rows["ppo beats ipg"][9] == "contradicted"
-    sac = rows["sac beats ppo"]
-    difference, low, high = numbers([sac[4]])
-    assert difference == 0.0 and sac[9] == f"not resolved (better - worse < {high:.3f} at 95 %)"
-    assert rows["her beats ipg"][2] == "(no run)" and rows["her beats ipg"][9] == "no data"
-    assert rows["ipg beats ppo on Kuka"][9] == "no data"
-    assert rows["ipg or sac beats ppo"][9].startswith("ambiguous: ipg, sac all match")
-    supported = rows["ipg beats ppo"]
-    assert supported[2:4] == ["ipg (n=4)", "ppo (n=4)"]
-    assert numbers([supported[5]])[0] == 1.0  # every ipg seed beats every ppo seed
-    assert 0.0 < float(supported[6]) < 0.2 and float(supported[8]) < 0.05  # MDD, Holm p
-    # Seeds to detect: a difference larger than the MDD at 4 seeds needs at most 4; none of 0.
-    assert float(supported[6]) < difference_of(supported) and 2 <= int(supported[7]) <= 4
-    assert sac[7] == "> 1000"
-    assert numbers([supported[10]])[0] == pytest.approx(0.9 * numbers([supported[4]])[0], 0.05)
+    assert text in printed and f"over the {TESTS} tests of this table" in text
+    secondary = "`season_last2`: the mean `season_score` of the last 2 seasons per seed"
+    assert f"{secondary} (seasons 1-2)" in text
+    rows = claim_table(text)
+    for metric in METRICS:
+        assert rows["ipg beats ppo", metric]["verdict"] == "supported"
+        assert rows["ppo beats ipg", metric]["verdict"] == "contradicted"
+        sac = rows["sac beats ppo", metric]
+        difference, low, high = numbers([sac["better - worse [95 % CI]"]])
+        assert difference == 0.0
+        assert sac["verdict"] == f"not resolved (better - worse < {high:.3f} at 95 %)"
+        assert sac["paper's gap"] == sac["Holm p (TOST)"] == "n/a"
+        assert rows["sac beats ppo by 0.1", metric]["verdict"].startswith("paper's gap excluded")
+        both = rows["ipg beats ppo by 1", metric]["verdict"]
+        assert both.startswith("supported; paper's gap excluded (< ")
+    none = "train_cumulative / season_last2"
+    assert rows["her beats ipg", none]["better"] == "(no run)"
+    assert rows["her beats ipg", none]["verdict"] == "no data"
+    assert rows["ipg beats ppo on Kuka", none]["verdict"] == "no data"
+    assert rows["ipg or sac beats ppo", none]["verdict"].startswith("ambiguous: ipg, sac all match")
+    supported = rows["ipg beats ppo", "train_cumulative"]
+    assert supported["better"] == "ipg (n=4)" and supported["worse"] == "ppo (n=4)"
+    assert numbers([supported["P(better > worse) [95 % CI]"]])[0] == 1.0  # every seed wins
+    assert 0.0 < float(supported["MDD (80 % power)"]) < 0.2
+    assert supported["Holm p (difference)"] == "< 0.001"
 
 
-def difference_of(row: list[str]) -> float:
-    return numbers([row[4]])[0]
+def seed_scores(run_dir: Path, metric: str) -> np.ndarray:
+    """A run's per-seed scores on ``metric``, from its metrics.csv: the last season's
+    cumulative, or the mean season score of the last 2 seasons."""
+    curves = plot.read_run(run_dir, plot.COLUMNS).curves
+    if metric == "train_cumulative":
+        return curves["mean_season_score"][:, -1]
+    return curves["season_score"][:, -2:].mean(axis=1)
+
+
+def test_the_tost_the_seeds_for_the_gap_and_holm_match_scipy(claims_runs, tmp_path, capsys):
+    path = tmp_path / "claims.yaml"
+    path.write_text(CLAIMS)
+    assert run_plot([*claims_runs, "--out", tmp_path, "--claims", path], capsys)[0] == 0
+    rows = claim_table((tmp_path / "claims.md").read_text())
+    ipg, ppo, sac = claims_runs
+    pairs = (("ipg beats ppo", ipg, ppo, None), ("ppo beats ipg", ppo, ipg, None),
+             ("sac beats ppo", sac, ppo, None), ("sac beats ppo by 0.1", sac, ppo, 0.1),
+             ("ipg beats ppo by 1", ipg, ppo, 1.0))  # fmt: skip
+    raw = {}  # (claim, metric, test) -> the unadjusted p-value, from scipy alone
+    for (claim, better, worse, gap), metric in itertools.product(pairs, METRICS):
+        x, y = seed_scores(better, metric), seed_scores(worse, metric)
+        raw[claim, metric, "difference"] = scipy.stats.ttest_ind(x, y, equal_var=False).pvalue
+        if gap is None:
+            continue
+        below = scipy.stats.ttest_ind(x + gap, y, equal_var=False, alternative="greater")
+        above = scipy.stats.ttest_ind(x - gap, y, equal_var=False, alternative="less")
+        raw[claim, metric, "TOST"] = max(below.pvalue, above.pvalue)
+        row = rows[claim, metric]
+        low, high = scipy.stats.ttest_ind(x, y, equal_var=False).confidence_interval(0.90)
+        assert row["verdict"].endswith(f"paper's gap excluded (< {max(-low, high):.3f})")
+        assert row["paper's gap"] == f"+{gap:.3f}"
+        sd = np.sqrt((x.var(ddof=1) + y.var(ddof=1)) / 2)  # the pooled SD, 4 seeds a side
+        seeds = stats.seeds_to_detect(gap, sd)
+        assert row["seeds a side for the paper's gap"] == str(seeds)
+        assert row["MDD (80 % power)"] == f"{stats.minimum_detectable_difference(sd, 4, 4):.3f}"
+    assert len(raw) == TESTS
+    # Holm by hand over all 14: the i-th smallest times (14 - i), running maximum, capped at 1.
+    order = sorted(raw, key=raw.get)
+    adjusted = np.maximum.accumulate([min(1.0, (TESTS - i) * raw[k]) for i, k in enumerate(order)])
+    for (claim, metric, test), p in zip(order, adjusted, strict=True):
+        assert rows[claim, metric][f"Holm p ({test})"] == plot.p_cell(p)
+    # The secondary is the mean season score of the last 2 seasons.
+    x, y = seed_scores(ipg, "season_last2"), seed_scores(ppo, "season_last2")
+    difference = numbers([rows["ipg beats ppo", "season_last2"]["better - worse [95 % CI]"]])[0]
+    assert difference == pytest.approx(x.mean() - y.mean(), abs=5e-4)
 
 
 def test_claims_need_two_seeds_a_side(claims_runs, tmp_path, capsys):
@@ -370,8 +456,9 @@ def test_claims_need_two_seeds_a_side(claims_runs, tmp_path, capsys):
     path.write_text(CLAIMS)
     args = [claims_runs[0], claims_runs[1], one, "--out", tmp_path, "--claims", path]
     assert run_plot(args, capsys)[0] == 0
-    rows = {row[0]: row for row in table_rows((tmp_path / "claims.md").read_text())[1:]}
-    assert rows["sac beats ppo"][2] == "sac (n=1)" and rows["sac beats ppo"][9] == "no data"
+    rows = claim_table((tmp_path / "claims.md").read_text())
+    row = rows["sac beats ppo", "train_cumulative / season_last2"]
+    assert row["better"] == "sac (n=1)" and row["verdict"] == "no data"
 
 
 @pytest.mark.parametrize(
@@ -380,6 +467,9 @@ def test_claims_need_two_seeds_a_side(claims_runs, tmp_path, capsys):
         ("claims: []\n", "the key 'metric' is missing"),
         ("metric: val_best\nclaims: [{}]\n", "unknown metric 'val_best'"),
         ("metric: train_cumulative\nsecondary: val_last0\nclaims: [{}]\n", "'val_last0'"),
+        ("metric: season_last0\nclaims: [{}]\n", "unknown metric 'season_last0'"),
+        (CLAIMS.replace("reported_gap: 0.1", "reported_gap: -0.1"), "claims[6].reported_gap"),
+        (CLAIMS.replace("reported_gap: 0.1", "reported_gap: yes"), "is True; allowed: a number"),
         ("metric: train_cumulative\nclaims: []\n", "'claims' must be a non-empty list"),
         (CLAIMS.replace(', source: "Fig. 8"', ""), "claims[3] lacks the key 'source'"),
         (CLAIMS.replace("better: ipg,", "better: ipg, extra: 1,"), "unknown keys ['extra']"),

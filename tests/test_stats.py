@@ -276,6 +276,65 @@ def test_welch_p_value_edge_cases():
     assert stats.welch_p_value([1, np.nan, 2, 3], [2, 5, np.nan]) == pytest.approx(expected)
 
 
+@pytest.mark.parametrize(
+    ("x", "y", "margin"),
+    [
+        ([1, 2, 3, 4], [2, 4, 9], 3.0),
+        (SAMPLE[:5], SAMPLE[5:] + 0.2, 0.25),
+        ([0.1, 0.3], [0.2, 0.25, 0.4, 0.3, 0.35, 0.1], 0.5),
+    ],
+)
+def test_tost_p_value_is_the_larger_of_scipys_two_one_sided_welch_tests(x, y, margin):
+    # Shifting x by -+ margin moves d by -+ margin and leaves se and df alone.
+    x = np.asarray(x, dtype=float)
+    below = scipy.stats.ttest_ind(x + margin, y, equal_var=False, alternative="greater").pvalue
+    above = scipy.stats.ttest_ind(x - margin, y, equal_var=False, alternative="less").pvalue
+    assert stats.tost_p_value(x, y, margin) == pytest.approx(max(below, above), rel=1e-12)
+    assert stats.tost_p_value(y, x, margin) == pytest.approx(max(below, above), rel=1e-12)
+
+
+def test_tost_p_value_hand_case_and_its_interval():
+    # x = 1, 2, 3 and y = 5, 6, 7: d = -4, se = sqrt(2/3), df = 4 (difference_interval's hand
+    # case). Margin 5: p_- = P(T_4 >= 1 / sqrt(2/3)) and t_4's CDF is 1/2 + t (t^2 + 6) /
+    # (2 (t^2 + 4)^(3/2)): t = 1.2247, p_- = 1/2 - 9.1856 / 25.7973 = 0.14393; p_+ = P(T_4 <=
+    # -9 / sqrt(2/3)) is far smaller, so p = 0.14393.
+    t = 1 / np.sqrt(2 / 3)
+    expected = 0.5 - t * (t**2 + 6) / (2 * (t**2 + 4) ** 1.5)
+    assert expected == pytest.approx(0.143932, abs=1e-6)
+    assert stats.tost_p_value([1, 2, 3], [5, 6, 7], 5) == pytest.approx(expected, rel=1e-12)
+    # p = alpha exactly at the margin of the 1 - 2 alpha interval's largest |bound|.
+    for x, y in (([1, 2, 3, 4], [2, 4, 9]), (SAMPLE[:6], SAMPLE[6:])):
+        low, high, _ = stats.difference_interval(x, y, 0.90)[1]
+        bound = max(abs(low), abs(high))
+        assert stats.tost_p_value(x, y, bound) == pytest.approx(0.05, rel=1e-9)
+        assert (
+            stats.tost_p_value(x, y, bound * 1.01) < 0.05 < stats.tost_p_value(x, y, bound * 0.99)
+        )
+
+
+def test_tost_p_value_edge_cases():
+    assert np.isnan(stats.tost_p_value([1.0], [1.0, 2.0], 0.5))
+    assert np.isnan(stats.tost_p_value([1.0, np.nan], [1.0, 2.0], 0.5))
+    assert stats.tost_p_value([2, 2, 2], [2.5, 2.5], 1) == 0.0  # no spread, |d| < margin
+    assert stats.tost_p_value([2, 2, 2], [3, 3], 1) == 1.0  # no spread, |d| = margin
+    expected = stats.tost_p_value([1, 2, 3], [2, 5], 4)
+    assert stats.tost_p_value([1, np.nan, 2, 3], [2, 5, np.nan], 4) == pytest.approx(expected)
+
+
+def test_binomial_interval_is_wilsons():
+    # 4 of 10, z = 1.959964: centre (0.4 + z^2/20) / (1 + z^2/10) = 0.427768, half-width
+    # z sqrt(0.024 + z^2/400) / (1 + z^2/10) = 0.259588: [0.168180, 0.687326].
+    low, high = stats.binomial_interval(4, 10)
+    assert (low, high) == (pytest.approx(0.168180, abs=1e-6), pytest.approx(0.687326, abs=1e-6))
+    for k, n, confidence in ((0, 10, 0.95), (10, 10, 0.95), (17, 50, 0.9), (3, 7, 0.99)):
+        expected = scipy.stats.binomtest(k, n).proportion_ci(confidence, method="wilson")
+        np.testing.assert_allclose(
+            stats.binomial_interval(k, n, confidence), (expected.low, expected.high), rtol=1e-12
+        )
+    low, high = stats.binomial_interval([4, 0], [10, 0])  # elementwise; no trials: NaN
+    assert low[0] == pytest.approx(0.168180, abs=1e-6) and np.isnan(low[1]) and np.isnan(high[1])
+
+
 def test_minimum_detectable_difference_worked_value():
     # 5 vs 5 seeds, SD 0.04, df = 8: (t_{8,0.975} + t_{8,0.8}) * 0.04 * sqrt(2/5) = 0.0808.
     mdd = stats.minimum_detectable_difference(0.04, 5, 5)
@@ -306,6 +365,37 @@ def test_seeds_to_detect_is_the_fewest_seeds_whose_mdd_reaches_the_difference():
     assert stats.seeds_to_detect(0.1, 0.0) == 2
     with pytest.raises(ValueError, match=r"difference=nan is not allowed"):
         stats.seeds_to_detect(float("nan"), 0.04)
+
+
+def test_seeds_and_mdd_worked_values_at_the_kuka_headlines_seed_sd():
+    # SD 0.010, 5 vs 5 seeds: MDD = (t_{8,0.975} + t_{8,0.8}) 0.010 sqrt(2/5) = 0.0202.
+    mdd = stats.minimum_detectable_difference(0.010, 5, 5)
+    assert mdd == pytest.approx((T_8_975 + T_8_80) * 0.010 * np.sqrt(0.4), rel=1e-12)
+    assert mdd == pytest.approx(0.0202, abs=1e-4)
+
+    def fewest(gap: float, sd: float) -> int:  # the same rule, counted up with scipy
+        n = 2
+        while True:
+            quantiles = scipy.stats.t.ppf(0.975, 2 * n - 2) + scipy.stats.t.ppf(0.8, 2 * n - 2)
+            if quantiles * sd * np.sqrt(2 / n) <= gap:
+                return n
+            n += 1
+
+    # A gap of 0.08 needs 2 seeds a side, 0.03 needs 4, 0.02 needs 6 and 0.01 needs 17.
+    for gap, seeds in ((0.08, 2), (0.03, 4), (0.02, 6), (0.01, 17)):
+        assert stats.seeds_to_detect(gap, 0.010) == fewest(gap, 0.010) == seeds
+    # At those seeds the two-sided pooled t test has about the asked power: the exact
+    # noncentral-t power, P(|T'| > t_{df,0.975}) with T' ~ t'(df, gap / (sd sqrt(2/n))), is
+    # at least 0.8 there and below it with one seed fewer.
+    for gap, seeds in ((0.02, 6), (0.01, 17)):
+        powers = []
+        for n in (seeds - 1, seeds):
+            df, shift = 2 * n - 2, gap / (0.010 * np.sqrt(2 / n))
+            critical = scipy.stats.t.ppf(0.975, df)
+            powers.append(
+                scipy.stats.nct.sf(critical, df, shift) + scipy.stats.nct.cdf(-critical, df, shift)
+            )
+        assert powers[0] < 0.8 <= powers[1], powers
 
 
 def test_minimum_detectable_difference_is_detected_with_the_asked_power():
@@ -373,6 +463,14 @@ def test_holm_properties_on_random_p_values():
         (lambda: stats.minimum_detectable_difference(0.1, 5, 2.5), "n_y=2.5"),
         (lambda: stats.minimum_detectable_difference(0.1, 5, 5, confidence=2), "confidence=2"),
         (lambda: stats.minimum_detectable_difference(0.1, 5, 5, power=1.0), "power=1.0"),
+        (lambda: stats.tost_p_value([1, 2], [1, 2], 0), "margin=0"),
+        (lambda: stats.tost_p_value([1, 2], [1, 2], np.inf), "margin=inf"),
+        (lambda: stats.tost_p_value([1, 2], [1, 2], True), "margin=True"),
+        (lambda: stats.tost_p_value([1, 2], [np.inf, 2], 0.1), "y contains inf"),
+        (lambda: stats.binomial_interval(11, 10), "successes=11"),
+        (lambda: stats.binomial_interval(-1, 10), "successes=-1"),
+        (lambda: stats.binomial_interval(1, -2), "trials=-2"),
+        (lambda: stats.binomial_interval(1, 10, confidence=1.0), "confidence=1.0"),
         (lambda: stats.holm([0.5, 1.5]), "p_values contains 1.5"),
         (lambda: stats.holm([[0.5]]), "p_values has shape"),
     ],
