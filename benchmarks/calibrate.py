@@ -1,11 +1,14 @@
 """What a seed-season costs on this machine, per cost class, and from it every sweep point.
 
 ``run`` trains one season of each cost class with ``experiments/run.py`` (the user's command,
-2 seeds, the default env count, 10 validation episodes) into ``DIR/<class>/``; ``costs`` reads
-those runs and prints, per class, the seconds of one seed-season split into collection and
-update (``steps_per_s`` of ``metrics.csv`` covers both), validation per episode (the rest of
-the season's wall time) and compilation, then the predicted wall time of every point of the
-given sweep files at 5 and 10 seeds, and of each file's grid:
+2 seeds, the default env count, 10 validation episodes) into ``DIR/<class>/``, sampling the
+resident memory of the run's whole process tree (main process and env workers) every second
+into ``DIR/<class>/memory.json``, per phase of the run (the phase its progress line last
+named); ``costs`` reads those runs and prints, per class, the seconds of one seed-season split
+into collection and update (``steps_per_s`` of ``metrics.csv`` covers both), validation per
+episode (the rest of the season's wall time) and compilation, the peak resident memory of the
+main process (``max_rss_mb``) and of the process tree, then the predicted wall time of every
+point of the given sweep files at 5 and 10 seeds, and of each file's grid:
 
     point (s) = seeds * seasons * (train + eval_episodes * validation per episode)
                 + blocks * compile          (blocks: the point's seed blocks, one process each)
@@ -28,8 +31,12 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
+import os
 import subprocess
 import sys
+import threading
+import time
 from collections.abc import Iterable
 from pathlib import Path
 from typing import NamedTuple
@@ -55,6 +62,18 @@ CLASSES = {
         *("--env", "kuka", *KUKA_HER, "--stack", "7"),
         *("--attention", "luong", "--arch", "0", "--lstm"),
     ),
+    "kuka-stack-7-luong-0": (
+        "--env",
+        "kuka",
+        *KUKA_HER,
+        "--stack",
+        "7",
+        "--attention",
+        "luong",
+        "--arch",
+        "0",
+    ),  # fmt: skip
+    "kuka-stack-7-lstm": ("--env", "kuka", *KUKA_HER, "--stack", "7", "--lstm"),
     "racecar-ppo": ("--env", "racecar", "--algo", "ppo"),
     "racecar-ipg": ("--env", "racecar", "--algo", "ipg"),
     "reach-ipg": ("--env", "reach", "--algo", "ipg"),
@@ -89,6 +108,8 @@ class ClassCost(NamedTuple):
     seeds: int  # seeds in the run's process: the layout, with envs_per_seed, it was measured in
     envs_per_seed: int
     agent: dict  # the run's agent config, which a point must share to take its cost as is
+    main_mb: float | None  # the main process's peak resident MB (max_rss_mb; older runs: None)
+    tree_mb: float | None  # the process tree's peak resident MB (memory.json; None: unsampled)
 
 
 def class_of(config: RunConfig) -> str:
@@ -137,6 +158,8 @@ def measure(run_dir: Path) -> ClassCost:
         seeds=config.seeds,
         envs_per_seed=config.envs_per_seed,
         agent=agent_fields(config),
+        main_mb=max((r["max_rss_mb"] for r in rows if "max_rss_mb" in r), default=None),
+        tree_mb=read_memory(run_dir).get("peak_mb"),
     )
 
 
@@ -155,16 +178,91 @@ def seed_season_s(cost: ClassCost, season_steps: int, eval_episodes: int) -> flo
 def run_classes(
     out: Path, classes: Iterable[str], seasons: int, eval_episodes: int, seeds: int
 ) -> int:
-    """Trains each class with run.py into ``out/<class>`` (one process each, in turn)."""
+    """Trains each class with run.py into ``out/<class>`` (one process each, in turn),
+    sampling its process tree's memory (module docstring)."""
     failed = 0
     for label in classes:
         command = [sys.executable, str(ROOT / "experiments" / "run.py"), *CLASSES[label],
                    "--seeds", str(seeds), "--seasons", str(seasons), "--eval-episodes",
                    str(eval_episodes), "--out", str(out / label)]  # fmt: skip
         print(f"{label}: {' '.join(command[1:])}", flush=True)
-        code = subprocess.run(command, cwd=ROOT).returncode
+        code, memory = run_sampled(command)
+        (out / label).mkdir(parents=True, exist_ok=True)
+        (out / label / MEMORY_FILENAME).write_text(json.dumps(memory, indent=1) + "\n")
         failed += code != 0
     return 1 if failed else 0
+
+
+MEMORY_FILENAME = "memory.json"
+
+
+def run_sampled(command: list[str]) -> tuple[int, dict]:
+    """Runs ``command``, echoing its output, and samples its process tree's resident memory
+    every second; returns its exit status and ``{"peak_mb", "by_phase": {phase: peak MB}}``,
+    the phase being the last one its progress line named (``starting`` before any)."""
+    child = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, text=True, bufsize=1)
+    phase, peaks = ["starting"], {}
+    echo = threading.Thread(target=_echo_phases, args=(child.stdout, phase), daemon=True)
+    echo.start()
+    while child.poll() is None:
+        mb = tree_resident_mb(child.pid)
+        peaks[phase[0]] = max(peaks.get(phase[0], 0.0), mb)
+        time.sleep(1.0)
+    echo.join(timeout=5)
+    child.stdout.close()
+    by_phase = {name: round(mb, 1) for name, mb in peaks.items()}
+    return child.returncode, {"peak_mb": max(by_phase.values(), default=None), "by_phase": by_phase}
+
+
+PHASE_WORDS = ("collecting", "updating", "validating", "checkpointing", "stopping")
+
+
+def _echo_phases(stream, phase: list[str]) -> None:
+    for line in stream:
+        sys.stdout.write(line)
+        sys.stdout.flush()
+        parts = line.split(" | ")
+        named = [w for w in PHASE_WORDS if len(parts) > 1 and parts[1].startswith(w)]
+        phase[0] = named[0] if named else phase[0]
+
+
+def tree_resident_mb(pid: int) -> float:
+    """Resident MB of ``pid`` and all its descendants now (``/proc``; 0 for a gone process)."""
+    total, pending = 0.0, [pid]
+    while pending:
+        current = pending.pop()
+        try:
+            pages = int(Path(f"/proc/{current}/statm").read_text().split()[1])
+            for task in Path(f"/proc/{current}/task").iterdir():
+                pending += [int(c) for c in (task / "children").read_text().split()]
+        except (OSError, ValueError, IndexError):
+            continue
+        total += pages * PAGE_BYTES / 1e6
+    return total
+
+
+PAGE_BYTES = os.sysconf("SC_PAGE_SIZE")
+
+
+def read_memory(run_dir: Path) -> dict:
+    """``memory.json`` of a calibration run, ``{}`` when it was not sampled."""
+    try:
+        return json.loads((run_dir / MEMORY_FILENAME).read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def print_class_table(costs: dict[str, ClassCost]) -> None:
+    """One row per calibrated class: its seed-season split, compile and peak memory."""
+    print("| class | seeds x envs / seed | train s / seed-season | validation s / episode | "
+          "seed-season s (10 eval) | seed-season s (50 eval) | compile s | peak MB, main | "
+          "peak MB, tree |")  # fmt: skip
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for c in costs.values():
+        cells = (f"{c.seeds} x {c.envs_per_seed}", f"{c.train_s:.0f}", f"{c.val_per_episode_s:.1f}",
+                 f"{seed_season_s(c, 1024, 10):.0f}", f"{seed_season_s(c, 1024, 50):.0f}",
+                 f"{c.compile_s:.0f}", _mb(c.main_mb), _mb(c.tree_mb))  # fmt: skip
+        print(f"| {c.label} | " + " | ".join(cells) + " |")
 
 
 def print_costs(run_root: Path, sweep_files: list[Path], seeds: list[int]) -> None:
@@ -174,14 +272,7 @@ def print_costs(run_root: Path, sweep_files: list[Path], seeds: list[int]) -> No
             costs[run.name] = measure(run)
         else:  # a class still running, or one that failed before its season ended
             print(f"calibrate.py: {run} has no finished season; left out", file=sys.stderr)
-    print("| class | seeds x envs / seed | train s / seed-season | validation s / episode | "
-          "seed-season s (10 eval) | seed-season s (50 eval) | compile s |")  # fmt: skip
-    print("|---|---:|---:|---:|---:|---:|---:|")
-    for c in costs.values():
-        cells = (f"{c.seeds} x {c.envs_per_seed}", f"{c.train_s:.0f}", f"{c.val_per_episode_s:.1f}",
-                 f"{seed_season_s(c, 1024, 10):.0f}", f"{seed_season_s(c, 1024, 50):.0f}",
-                 f"{c.compile_s:.0f}")  # fmt: skip
-        print(f"| {c.label} | " + " | ".join(cells) + " |")
+    print_class_table(costs)
     for path in sweep_files:
         sweep = load_sweep(path)
         print(f"\n{path} ({sweep.name})\n")
@@ -218,6 +309,10 @@ def print_costs(run_root: Path, sweep_files: list[Path], seeds: list[int]) -> No
                   f"{cells} |")  # fmt: skip
         partial = f" (without {missing} uncalibrated)" if missing else ""
         print(f"| **grid**{partial} | | | | " + " | ".join(f"**{t:.1f}**" for t in totals) + " |")
+
+
+def _mb(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:,.0f}"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -4,6 +4,7 @@ with worked numbers."""
 
 from __future__ import annotations
 
+import io
 import sys
 from pathlib import Path
 
@@ -84,3 +85,20 @@ def test_run_refuses_a_count_below_one(tmp_path, capsys, flag):
         calibrate.main(["run", str(tmp_path), flag, "0"])
     assert exit_info.value.code == 2
     assert f"{flag}=0 is not allowed; allowed: int >= 1" in capsys.readouterr().err
+
+
+def test_a_run_is_sampled_for_its_process_trees_memory_per_phase(monkeypatch):
+    """``run_sampled`` books each second's resident memory of the command and its children
+    under the phase its progress line last named; a child holding 200 MB shows in its phase."""
+    code = (
+        "import subprocess, sys, time\n"
+        "print('season 1/1 | collecting 0:00 | ...', flush=True); time.sleep(1.5)\n"
+        "child = subprocess.Popen([sys.executable, '-c', "
+        "'b = bytearray(200_000_000); import time; time.sleep(3)'])\n"
+        "print('season 1/1 | updating 0:00 | ...', flush=True); child.wait()\n"
+    )
+    monkeypatch.setattr(calibrate.sys, "stdout", io.StringIO())  # the echo
+    status, memory = calibrate.run_sampled([sys.executable, "-c", code])
+    assert status == 0 and set(memory["by_phase"]) <= {"starting", "collecting", "updating"}
+    assert memory["by_phase"]["updating"] > memory["by_phase"]["collecting"] + 150
+    assert memory["peak_mb"] == max(memory["by_phase"].values())
