@@ -10,6 +10,8 @@ from types import ModuleType
 
 from jaxvis import envs
 
+# The one place the version is written: pyproject.toml reads it from here (a plain string,
+# so the build reads it without importing jaxvis), and run.json records it.
 __version__ = "0.1.0"
 
 _LAZY_SUBPACKAGES = ("agents", "losses", "networks", "replay", "training")

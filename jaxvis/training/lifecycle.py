@@ -36,12 +36,30 @@ from pathlib import Path
 from typing import Any, Protocol
 
 EX_TEMPFAIL = os.EX_TEMPFAIL  # a run stopped by its deadline: resume later (sysexits.h)
+EXIT_MEANINGS = {
+    0: "done",
+    1: "failed",
+    2: "bad input or an unwritable run directory",
+    EX_TEMPFAIL: "out of time",
+}
+SIGNAL_NAMES = {int(s): s.name for s in signal.Signals}
 PHASES = ("starting", "collecting", "updating", "validating", "checkpointing", "stopping")
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 GRACE_S = 4.0  # after a stop request, for the main thread to stop by itself
 STOP_LIMIT_S = 9.0  # after a stop request, for the whole stop (a checkpoint write included)
 TICK_S = 1.0  # the watchdog's period: progress refresh and dead-worker checks
 DEFAULT_ENV_TIMEOUT_S = 120.0  # far above Kuka's slowest step (a 0.7 s grasp) or reset
+
+
+def exit_meaning(code: int) -> str:
+    """The words for a run's exit status ``code`` (module docstring), for readers of a run's
+    record (``run.json``) who did not see its last message."""
+    if code in EXIT_MEANINGS:
+        return EXIT_MEANINGS[code]
+    if code > 128:
+        name = SIGNAL_NAMES.get(code - 128)
+        return f"stopped by signal {code - 128}" + (f" ({name})" if name else "")
+    return f"unknown exit status {code}"
 
 
 class Interrupted(Exception):

@@ -26,6 +26,7 @@ from jaxvis.envs.spaces import adapter_wrappers
 from jaxvis.envs.vector import EnvWorkerDied, make_vector_env
 from jaxvis.envs.wrappers import FrameStack
 from jaxvis.logging import MetricsCSV, RunProgress, TensorBoardWriter, peak_resident_mb
+from jaxvis.training import provenance
 from jaxvis.training.build import AGENTS, build_run
 from jaxvis.training.collect import Collector, EpisodeStats, SeasonCollection, act_per_env
 from jaxvis.training.compilation import cache_hits, compile_seconds, enable_cache
@@ -405,12 +406,14 @@ def run_training(
     of the start, 128 + signal number when SIGINT/SIGTERM stopped it. Every stop keeps the
     last finished season's checkpoint, so ``--resume`` continues with the rows an
     uninterrupted run gives. ``compile_cache`` turns JAX's persistent compilation cache on
-    in that directory (``jaxvis.training.compilation``)."""
+    in that directory (``jaxvis.training.compilation``). Each invocation is recorded in
+    ``run_dir/run.json`` (``jaxvis.training.provenance``)."""
     start = time.monotonic()
     if compile_cache is not None:
         enable_cache(compile_cache)
     try:
         prepare_run_dir(config, run_dir, resume)
+        invocation = provenance.begin(run_dir)  # run.json: what made this run
     except OSError as error:
         print(f"run.py: error: cannot write the run directory {str(run_dir)!r}: {error}",
               file=sys.stderr)  # fmt: skip
@@ -418,21 +421,30 @@ def run_training(
     deadline = None if max_hours is None else start + 3600.0 * max_hours
     guard = RunGuard()
     guard.install()  # from here on a signal stops the run, in whatever phase
+    status = 1  # also where the envs did not start, or an exception escapes (Python's 1)
     try:
-        return _train(config, run_dir, resume, max_hours, Trainer(
+        status = _train(config, run_dir, resume, max_hours, invocation, Trainer(
             config, run_dir, deadline, guard, env_timeout_s))  # fmt: skip
     except EnvWorkerDied as error:  # the envs did not start
         print(failure_message(error, 0, run_dir))
-        return 1
     finally:
         guard.close()
+        invocation.end(status)
+    return status
 
 
-def _train(config: RunConfig, run_dir: Path, resume: bool, max_hours, trainer: Trainer) -> int:
+def _train(
+    config: RunConfig,
+    run_dir: Path,
+    resume: bool,
+    max_hours,
+    invocation: provenance.Invocation,
+    trainer: Trainer,
+) -> int:
     """:func:`run_training` once its trainer is built: runs it and says how it ended."""
     progress = RunProgress(config.seasons, config.season_steps * config.seeds)
     trainer.guard.on_phase, trainer.guard.on_tick = progress.set_phase, progress.refresh
-    trainer.guard.hard_stop = trainer.last_word
+    trainer.guard.hard_stop = invocation.ending(trainer.last_word)
     try:
         has_checkpoint = resume and trainer.checkpoints.latest_step() is not None
         state = trainer.restore() if has_checkpoint else trainer.initial_state()
