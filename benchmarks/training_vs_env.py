@@ -39,7 +39,7 @@ from env_throughput import vector_rate
 from jaxvis.envs.vector import make_vector_env
 from jaxvis.training.collect import Collector
 from jaxvis.training.config import ENV_ALIASES, build_run_config
-from jaxvis.training.loop import run_training
+from jaxvis.training.run import run_training
 
 ALGOS = ("ppo", "ppo-joint", "ipg", "ipg-joint", "sac")
 

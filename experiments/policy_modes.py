@@ -48,7 +48,7 @@ def gaussian_policy(agent, state, key: jax.Array, deterministic: bool, log: list
 
     keys = iter(jax.random.split(key, 100_000))
 
-    def policy(_, obs):
+    def policy(_, obs, _steps):  # a fresh key per call: this policy need not replay
         action, stats = act(obs[0], next(keys))
         log.append([float(x) for x in stats])
         return action[None]

@@ -28,6 +28,7 @@ from jaxvis.training.config import (
     ALGOS,
     CONFIG_FILENAME,
     ENV_ALIASES,
+    EVAL_MODES,
     MAX_AUTO_ENVS_PER_SEED,
     PRESETS,
     RunConfig,
@@ -118,6 +119,8 @@ def _add_run_options(parser: argparse.ArgumentParser) -> None:
     add("--seasons", type=int, metavar="N", help="seasons to train (default 35)")
     add("--season-steps", type=int, metavar="N", help="env steps per seed per season (1024)")
     add("--eval-episodes", type=int, metavar="N", help="validation episodes per season (50)")
+    add("--eval-mode", choices=EVAL_MODES, help="validation policy: its mean (deterministic, the "
+        "default), sampled as in training, or both on the same scenes")  # fmt: skip
     add("--checkpoint-every", type=int, metavar="N", help="seasons between checkpoints (1)")
     add("--seed-path", choices=SEED_PATHS, help=f"seed axis: {_choices(SEED_PATHS)}")
     add("--update-loop", choices=UPDATE_LOOPS, help=f"update loop: {_choices(UPDATE_LOOPS)}")

@@ -63,6 +63,7 @@ ENV_ALIASES = {
 # Marks a config.json as written by jaxvis (``--resume`` refuses anything else).
 CONFIG_FORMAT = "jaxvis.RunConfig/1"
 CONFIG_FILENAME = "config.json"
+EVAL_MODES = ("deterministic", "sampled", "both")
 # CLI option -> dotted config key; the other options map to the RunConfig field of their name.
 NETWORK_OPTIONS = {
     "attention": "attention",
@@ -80,6 +81,7 @@ RUN_OPTIONS = (
     "seasons",
     "season_steps",
     "eval_episodes",
+    "eval_mode",
     "checkpoint_every",
     "seed_path",
     "seed",
@@ -110,7 +112,10 @@ class RunConfig:
     # Env steps per seed per season, split over E envs: the T * E of PPO/IPG's update, which
     # reads it from the rollout's shape.
     season_steps: int = 1024
-    eval_episodes: int = 50  # deterministic validation episodes per seed after each season
+    eval_episodes: int = 50  # validation episodes per seed after each season
+    # The validation policy (docs/protocol.md §3): its mean ('deterministic'), sampled as in
+    # training ('sampled'), or both on the same scenes ('both': val_score is the mean's).
+    eval_mode: str = "deterministic"
     checkpoint_every: int = 1  # seasons between checkpoints
     seed_path: str = "auto"  # how seeds run: 'vmap', 'sequential', 'auto' (training/seeds.py)
     seed: int = 0  # base seed: seed i uses seed + i, sub-env j of all S*E uses seed + j
@@ -153,6 +158,7 @@ class RunConfig:
                 f"a multiple of envs_per_seed={self.envs_per_seed}",
             )
         _check_choice("seed_path", self.seed_path, SEED_PATHS)
+        _check_choice("eval_mode", self.eval_mode, EVAL_MODES)
         _check_choice("update_loop", self.update_loop, UPDATE_LOOPS)
         expected = AGENT_CONFIGS[self.algo]
         if type(self.agent) is not expected:

@@ -1,10 +1,13 @@
-"""Validation: deterministic-policy episodes on separate evaluation envs (docs/protocol.md §3).
+"""Validation: episodes of the deterministic (or the sampled) policy on separate evaluation
+envs (docs/protocol.md §3).
 
 The evaluation vector env has its own ``S * E`` sub-envs, reset with a seed derived from the
 season, so validation never touches the training envs mid-episode and is reproducible on
 resume. Each sub-env plays a fixed share of the episodes (``episodes`` split as evenly as
 possible over a seed's ``E`` envs), so short episodes are not over-represented the way
-"first ``n`` to finish" would over-represent them.
+"first ``n`` to finish" would over-represent them. The policy gets each env's step count in
+the validation, so that a sampled policy draws env ``e``'s ``t``-th action with a key of
+``(e, t)`` alone (``collect.act_per_env``): the same actions whatever order the envs answer.
 """
 
 from __future__ import annotations
@@ -20,14 +23,23 @@ import numpy as np
 from jaxvis.envs.vector import flatten_seeds, unflatten_seeds
 from jaxvis.training.collect import GoalTracker
 
-# act(states [S], obs [S, E, ...]) -> deterministic actions [S, E, A]
-DeterministicAct = Callable[[Any, np.ndarray], jax.Array]
+# act(states [S], obs [S, E, ...], env steps [S, E]) -> actions [S, E, A]
+EvalAct = Callable[[Any, np.ndarray, np.ndarray], jax.Array]
 
 
-def deterministic_act(agent: Any, state: Any, obs: jax.Array) -> jax.Array:
-    """Per seed: the deterministic action ``[E, A]`` (the key is unused by every agent)."""
+def deterministic_act(agent: Any, state: Any, obs: jax.Array, steps: Any = None) -> jax.Array:
+    """Per seed: the deterministic action ``[E, A]`` (the key and ``steps`` are unused)."""
     action, _ = agent.act(state, obs, jax.random.key(0), deterministic=True)
     return action
+
+
+def sampled_policy(act: Callable, keys: jax.Array, action_space: Any) -> EvalAct:
+    """The :data:`EvalAct` of ``act(states, obs, keys, steps)`` (``over_seeds`` of
+    ``collect.act_per_env``: the policy sampled as in training) with the season's ``keys``
+    ``[S]``, its actions clipped to ``action_space`` as the collector clips what the env gets
+    (the agents' stored action is the raw Gaussian sample)."""
+    low, high = action_space.low, action_space.high
+    return lambda states, obs, steps: np.clip(act(states, obs, keys, steps), low, high)
 
 
 def episode_quota(episodes: int, envs_per_seed: int) -> np.ndarray:
@@ -38,7 +50,7 @@ def episode_quota(episodes: int, envs_per_seed: int) -> np.ndarray:
 
 def evaluate(
     env: Any,
-    act: DeterministicAct,
+    act: EvalAct,
     states: Any,
     num_seeds: int,
     episodes: int,
@@ -47,15 +59,16 @@ def evaluate(
     ready_first: bool | None = None,
     on_recv: Callable[[], None] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Plays ``episodes`` deterministic episodes per seed (with ``goals``, the policy sees
+    """Plays ``episodes`` episodes per seed of ``act`` (with ``goals``, the policy sees
     (state, initial observation) pairs, as in training). ``on_recv`` is called after every
     batch of env results: the trainer's stop check, which raises to end validation early.
 
     ``ready_first`` (default: where the env offers it, ``EnvPool``) steps each env again as
     soon as its result is back, until it has played its quota, so no env waits for the
-    slowest; otherwise every env steps together until every quota is played. The policy is
-    deterministic and acts per env, so both count the same episodes (each env's first
-    ``episode_quota``), and both sum them exactly (``math.fsum``): the same numbers.
+    slowest; otherwise every env steps together until every quota is played. The policy acts
+    per env, from its observation and its step count alone, so both count the same episodes
+    (each env's first ``episode_quota``), and both sum them exactly (``math.fsum``): the same
+    numbers.
 
     Returns:
         ``(mean_return [S], mean_length [S])``.
@@ -76,7 +89,8 @@ def evaluate(
 
 # Each sub-env's (return, length) of its counted episodes, in order.
 Finished = list[list[tuple[float, int]]]
-Policy = Callable[[np.ndarray], jax.Array]  # obs [S, E, ...] -> actions [S, E, A]
+# obs [S, E, ...], env steps [S, E] -> actions [S, E, A]
+Policy = Callable[[np.ndarray, np.ndarray], jax.Array]
 
 
 def _nothing() -> None:
@@ -94,8 +108,10 @@ def _play_lockstep(
     obs, _ = env.reset(seed=seed)
     obs = unflatten_seeds(obs, num_seeds)
     tracker = GoalTracker(obs) if goals else None
+    steps = np.zeros(quota.shape, np.int32)  # every env's steps in this validation
     while quota.any():
-        actions = np.asarray(policy(obs if tracker is None else tracker.pair(obs)))
+        actions = np.asarray(policy(obs if tracker is None else tracker.pair(obs), steps))
+        steps += 1
         obs, reward, terminated, truncated, _ = env.step(flatten_seeds(actions))
         on_recv()
         obs = unflatten_seeds(obs, num_seeds)
@@ -121,6 +137,7 @@ def _play_ready_first(
     obs = np.zeros((n, *space.shape), space.dtype)
     goal = np.zeros_like(obs)  # each env's episode's first observation
     returns, lengths = np.zeros((2, n))
+    steps = np.zeros(n, np.int32)  # every env's steps in this validation
     started = np.zeros(n, bool)
     finished: Finished = [[] for _ in range(n)]
     env.send_reset(seed=seed)
@@ -134,6 +151,7 @@ def _play_ready_first(
                 continue
             returns[i] += reward[k]
             lengths[i] += 1
+            steps[i] += 1
             if terminated[k] or truncated[k]:
                 quota[i] -= 1
                 finished[i].append((returns[i], lengths[i]))
@@ -142,6 +160,7 @@ def _play_ready_first(
         ready = np.array([i for i in env_ids if quota[i] > 0], np.int64)
         if ready.size:
             policy_obs = np.stack([obs, goal], axis=1) if goals else obs
-            actions = np.asarray(policy(unflatten_seeds(policy_obs, num_seeds)))
+            by_seed = unflatten_seeds((policy_obs, steps), num_seeds)
+            actions = np.asarray(policy(*by_seed))
             env.send(flatten_seeds(actions)[ready], ready)
     return finished

@@ -13,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -26,23 +25,19 @@ from jaxvis.envs.spaces import adapter_wrappers
 from jaxvis.envs.vector import EnvWorkerDied, make_vector_env
 from jaxvis.envs.wrappers import FrameStack
 from jaxvis.logging import MetricsCSV, RunProgress, TensorBoardWriter, peak_resident_mb
-from jaxvis.training import provenance
 from jaxvis.training.build import AGENTS, build_run
 from jaxvis.training.collect import Collector, EpisodeStats, SeasonCollection, act_per_env
-from jaxvis.training.compilation import cache_hits, compile_seconds, enable_cache
+from jaxvis.training.compilation import cache_hits, compile_seconds
 from jaxvis.training.config import RunConfig
-from jaxvis.training.curves import write_curves
-from jaxvis.training.evaluation import deterministic_act, evaluate
-from jaxvis.training.learners import HER_METRICS, Counters, LearnerState, TrainingDiverged
+from jaxvis.training.evaluation import deterministic_act, evaluate, sampled_policy
+from jaxvis.training.learners import HER_METRICS, Counters, LearnerState
 from jaxvis.training.lifecycle import (
     DEFAULT_ENV_TIMEOUT_S,
-    EX_TEMPFAIL,
     Interrupted,
     OutOfTime,
     RunGuard,
     WriteFailed,
     failure_message,
-    saved_words,
     stop_message,
 )
 from jaxvis.training.seeds import over_seeds
@@ -65,14 +60,20 @@ TAIL_COLUMNS = ("steps_per_s", "update_s", "compile_s", "cache_hits", "wall_time
 EVAL_SEED_OFFSET = 10_000_000  # evaluation env seeds never overlap the training envs'
 
 
+# With eval_mode='both': the sampled policy's validation beside the mean's (val_score).
+SAMPLED_COLUMNS = ("val_sampled_score", "val_sampled_episode_length")
+
+
 def loss_columns(algo: str, her: str = "none") -> tuple[str, ...]:
     """The update's metric columns of ``algo``: its agent's ``metric_names``, and the
     learner's HER metrics when ``her`` is not 'none'."""
     return (*AGENTS[algo].metric_names, *(HER_METRICS if her != "none" else ()))
 
 
-def metric_columns(algo: str, her: str = "none") -> tuple[str, ...]:
-    return (*BASE_COLUMNS, *loss_columns(algo, her), *TAIL_COLUMNS)
+def metric_columns(algo: str, her: str = "none", eval_mode: str = "deterministic"):
+    """The ``metrics.csv`` columns of a run (docs/protocol.md §5)."""
+    sampled = SAMPLED_COLUMNS if eval_mode == "both" else ()
+    return (*BASE_COLUMNS, *sampled, *loss_columns(algo, her), *TAIL_COLUMNS)
 
 
 def env_wrappers(config: RunConfig) -> tuple:
@@ -119,8 +120,9 @@ class Trainer:
         self.guard.watch(self.env, self.eval_env)
         self.parts = build_run(cfg, self.env.single_observation_space, self.env.single_action_space)
         self.her, self.agent, self.learner = self.parts.her, self.parts.agent, self.parts.learner
-        act = over_seeds(functools.partial(act_per_env, self.agent), cfg.seed_path)
-        self.collector = Collector(self.env, act, cfg.seeds, goals=self.her is not None)
+        # The sampled policy as in training: the collector's, and validation's when asked.
+        self.sample_act = over_seeds(functools.partial(act_per_env, self.agent), cfg.seed_path)
+        self.collector = Collector(self.env, self.sample_act, cfg.seeds, goals=self.her is not None)
         self.eval_act = over_seeds(functools.partial(deterministic_act, self.agent), cfg.seed_path)
         self.checkpoints = Checkpointer(self.run_dir / "checkpoints")
         self.counters = Counters.new(cfg.seeds)
@@ -142,8 +144,9 @@ class Trainer:
 
     def run(self, state: LearnerState, progress: RunProgress) -> LearnerState:
         """Seasons from ``counters.season`` to ``config.seasons``; checkpoints as it goes."""
+        cfg = self.config
         csv = MetricsCSV(
-            self.run_dir / "metrics.csv", metric_columns(self.config.algo, self.config.her)
+            self.run_dir / "metrics.csv", metric_columns(cfg.algo, cfg.her, cfg.eval_mode)
         )
         csv.truncate_after(self.counters.season - 1)
         tb = TensorBoardWriter(self.run_dir / "tensorboard", purge_step=self.counters.season)
@@ -251,20 +254,34 @@ class Trainer:
         state, losses = self.learner.season_update(state, season, self.counters)
         self.update_seconds += time.perf_counter() - update_start
         train_time = time.perf_counter() - start
-        val_seed = cfg.seed + EVAL_SEED_OFFSET + self.counters.season * self.eval_env.num_envs
-        goals = self.her is not None
-        self.guard.set_phase("validating")
-        val, val_len = evaluate(
-            *(self.eval_env, self.eval_act, state.agent, cfg.seeds, cfg.eval_episodes, val_seed),
-            goals=goals,
-            on_recv=self._check_stop,
-        )
+        validation = self.validate(state)
         self.counters.sac_updates = self.counters.sac_updates + ran
-        row = self._book(stats, losses, val, val_len, steps, train_time, start)
+        row = self._book(stats, losses, validation, steps, train_time, start)
         row["compile_s"] = np.full(cfg.seeds, compile_seconds() - compile_start)
         row["cache_hits"] = np.full(cfg.seeds, cache_hits() - hits_start)
-        progress.finish_season(_mean_return(stats), float(np.mean(val)), int(sum(stats.count())))
+        val = float(np.mean(validation["val_score"]))
+        progress.finish_season(_mean_return(stats), val, int(sum(stats.count())))
         return state, row
+
+    def validate(self, state: LearnerState) -> dict[str, np.ndarray]:
+        """The season's validation (``config.eval_mode``; docs/protocol.md §3), each mode on
+        the same scenes: ``val_score`` and ``val_episode_length`` ``[S]`` of the mode (the
+        mean's with 'both'), and with 'both' the sampled policy's ``SAMPLED_COLUMNS``."""
+        cfg = self.config
+        seed = cfg.seed + EVAL_SEED_OFFSET + self.counters.season * self.eval_env.num_envs
+        self.guard.set_phase("validating")
+        keys = _eval_keys(state, self.counters.season)
+        sampled = sampled_policy(self.sample_act, keys, self.eval_env.single_action_space)
+        policies = {"val": sampled if cfg.eval_mode == "sampled" else self.eval_act}
+        if cfg.eval_mode == "both":
+            policies["val_sampled"] = sampled
+        row = {}
+        for prefix, act in policies.items():
+            score, length = evaluate(self.eval_env, act, state.agent, cfg.seeds,
+                                     cfg.eval_episodes, seed, goals=self.her is not None,
+                                     on_recv=self._check_stop)  # fmt: skip
+            row[f"{prefix}_score"], row[f"{prefix}_episode_length"] = score, length
+        return row
 
     def _check_stop(self) -> None:
         """Raises :class:`Interrupted` once a stop signal has arrived (the handler only
@@ -278,7 +295,7 @@ class Trainer:
         self._check_stop()
         progress.update(done, episodes, return_sum / episodes if episodes else math.nan)
 
-    def _book(self, stats, losses, val, val_len, steps, train_time, start) -> dict[str, Any]:
+    def _book(self, stats, losses, validation, steps, train_time, start) -> dict[str, Any]:
         """Updates the counters and returns the season's metric row ``{name: [S]}``."""
         c, cfg = self.counters, self.config
         score = np.array([np.mean(r) if r else math.nan for r in stats.returns])
@@ -287,17 +304,16 @@ class Trainer:
         c.env_steps = c.env_steps + steps * cfg.envs_per_seed
         c.episodes = c.episodes + stats.count()
         c.score_sum = c.score_sum + np.nan_to_num(score)
-        c.val_sum = c.val_sum + val
+        c.val_sum = c.val_sum + validation["val_score"]
         c.wall_time += time.perf_counter() - start
         return {
             "env_steps": c.env_steps.copy(),
             "episodes": c.episodes.copy(),
             "season_score": score,
             "mean_season_score": c.score_sum / c.season,
-            "val_score": val,
+            **validation,
             "mean_val_score": c.val_sum / c.season,
             "mean_episode_length": lengths,
-            "val_episode_length": val_len,
             # NaN where no gradient step ran this season (SAC's warm-up).
             **{
                 k: np.asarray(losses.get(k, np.full(cfg.seeds, np.nan)))
@@ -337,141 +353,18 @@ def collect_in_segments(
     return state, running.sac_updates - counters.sac_updates, seconds
 
 
+def _eval_keys(state: LearnerState, season: int) -> jax.Array:
+    """Validation's sampling keys ``[S]`` for ``season``, apart from acting's and the
+    updates' (fold 2; acting folds 1), so a resumed run draws the same."""
+    return jax.vmap(lambda k: jax.random.fold_in(jax.random.fold_in(k, 2), season))(state.key)
+
+
 def _act_keys(state: LearnerState) -> jax.Array:
     """Acting keys ``[S]``, folded from the learner keys so acting and updates never share."""
     return jax.vmap(lambda k: jax.random.fold_in(k, 1))(state.key)
-
-
-def summary(run_dir: Path, config: RunConfig, curves: Path | None = None) -> str:
-    """The final console summary: last season's scores per seed and their mean, and where
-    the metrics (and the ``curves`` figure, if one was drawn) are."""
-    import csv
-
-    with open(run_dir / "metrics.csv", newline="") as handle:
-        rows = [r for r in csv.DictReader(handle) if int(r["season"]) == config.seasons - 1]
-    if not rows:
-        return f"no complete season in {run_dir}"
-    val = np.array([float(r["val_score"]) for r in rows])
-    score = np.array([float(r["season_score"]) for r in rows])
-    return (
-        f"finished {config.seasons} seasons x {config.seeds} seeds of {config.algo} "
-        f"(her {config.her}) on {config.env}: season score {_mean_text(score)} "
-        f"(per seed {np.round(score, 3).tolist()}), validation {np.mean(val):.3f} "
-        f"(per seed {np.round(val, 3).tolist()}); metrics in {run_dir / 'metrics.csv'}"
-        + (f", curves in {curves}" if curves is not None else "")
-    )
 
 
 def _mean_return(stats: EpisodeStats) -> float:
     """The mean return of a season's finished episodes over all seeds (NaN if none)."""
     returns = stats.all_returns()
     return float(np.mean(returns)) if returns else math.nan
-
-
-def _mean_text(values: np.ndarray) -> str:
-    """The mean over seeds of the finite values, or a note that there were none."""
-    finite = values[np.isfinite(values)]
-    return f"{finite.mean():.3f}" if finite.size else "nan (no episode finished)"
-
-
-def prepare_run_dir(config: RunConfig, run_dir: Path, resume: bool) -> None:
-    """Writes a new run's ``config.json`` (creating the directory), then writes and removes
-    a small probe file, so an unwritable directory, a file in the way or a full disk shows
-    before any env starts.
-
-    Raises:
-        OSError: from the file system.
-    """
-    from jaxvis.training.config import write_config
-
-    if not resume:
-        write_config(config, run_dir)
-    probe = run_dir / ".jaxvis-write-test"
-    probe.write_bytes(bytes(4096))
-    probe.unlink()
-
-
-def run_training(
-    config: RunConfig,
-    run_dir: Path,
-    resume: bool,
-    max_hours: float | None = None,
-    compile_cache: Path | None = None,
-    env_timeout_s: float | None = DEFAULT_ENV_TIMEOUT_S,
-) -> int:
-    """Trains (or resumes) the run in ``run_dir``; returns the process exit status
-    (``training/lifecycle.py``): 0 done, 1 diverged, an env worker died or hung
-    (``env_timeout_s``) or a checkpoint could not be written, 2 the run directory cannot be
-    written, 75 (EX_TEMPFAIL) the next season would not have finished within ``max_hours``
-    of the start, 128 + signal number when SIGINT/SIGTERM stopped it. Every stop keeps the
-    last finished season's checkpoint, so ``--resume`` continues with the rows an
-    uninterrupted run gives. ``compile_cache`` turns JAX's persistent compilation cache on
-    in that directory (``jaxvis.training.compilation``). Each invocation is recorded in
-    ``run_dir/run.json`` (``jaxvis.training.provenance``)."""
-    start = time.monotonic()
-    if compile_cache is not None:
-        enable_cache(compile_cache)
-    try:
-        prepare_run_dir(config, run_dir, resume)
-        invocation = provenance.begin(run_dir)  # run.json: what made this run
-    except OSError as error:
-        print(f"run.py: error: cannot write the run directory {str(run_dir)!r}: {error}",
-              file=sys.stderr)  # fmt: skip
-        return 2
-    deadline = None if max_hours is None else start + 3600.0 * max_hours
-    guard = RunGuard()
-    guard.install()  # from here on a signal stops the run, in whatever phase
-    status = 1  # also where the envs did not start, or an exception escapes (Python's 1)
-    try:
-        status = _train(config, run_dir, resume, max_hours, invocation, Trainer(
-            config, run_dir, deadline, guard, env_timeout_s))  # fmt: skip
-    except EnvWorkerDied as error:  # the envs did not start
-        print(failure_message(error, 0, run_dir))
-    finally:
-        guard.close()
-        invocation.end(status)
-    return status
-
-
-def _train(
-    config: RunConfig,
-    run_dir: Path,
-    resume: bool,
-    max_hours,
-    invocation: provenance.Invocation,
-    trainer: Trainer,
-) -> int:
-    """:func:`run_training` once its trainer is built: runs it and says how it ended."""
-    progress = RunProgress(config.seasons, config.season_steps * config.seeds)
-    trainer.guard.on_phase, trainer.guard.on_tick = progress.set_phase, progress.refresh
-    trainer.guard.hard_stop = invocation.ending(trainer.last_word)
-    try:
-        has_checkpoint = resume and trainer.checkpoints.latest_step() is not None
-        state = trainer.restore() if has_checkpoint else trainer.initial_state()
-        trainer.run(state, progress)
-    except (Interrupted, OutOfTime, TrainingDiverged, EnvWorkerDied, WriteFailed) as error:
-        progress.close()
-        code, message = _ending(error, trainer.saved_season, run_dir, max_hours)
-        print(message)
-        return code
-    finally:
-        trainer.guard.close()  # before the pools close: their workers' exits are no failure
-        trainer.close()
-    progress.close()
-    print(summary(run_dir, config, write_curves(run_dir)))
-    return 0
-
-
-def _ending(error: Exception, saved: int, run_dir: Path, max_hours) -> tuple[int, str]:
-    """(exit status, message) of a run that stopped with ``error`` after ``saved`` seasons."""
-    if isinstance(error, Interrupted):
-        return 128 + int(error.args[0]), stop_message(int(error.args[0]), saved, run_dir)
-    if isinstance(error, OutOfTime):
-        return EX_TEMPFAIL, (
-            f"stopped before season {saved + 1}: at the last season's pace "
-            f"({error.args[0]:.0f} s) it would not finish within --max-hours {max_hours}; "
-            f"{saved_words(saved)}; continue with: python experiments/run.py --resume {run_dir}"
-        )
-    if isinstance(error, TrainingDiverged):
-        return 1, f"run.py: error: {error}"
-    return 1, failure_message(error, saved, run_dir)

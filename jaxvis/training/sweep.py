@@ -426,7 +426,7 @@ def run_point(
     It passes the run the hours left until ``deadline`` (``--max-hours``) and, every
     ``POLL_S``, looks for the stop file that the sweep's SIGINT/SIGTERM handler writes (it
     holds the signal number) and passes that signal on: the run saves its last season and
-    exits 128 + signal (``training/loop.py``); waiting for it instead of killing it is what
+    exits 128 + signal (``training/lifecycle.py``); waiting for it instead of killing it is what
     keeps the interrupted season's checkpoint. The signal is returned as well because a run
     signalled in its last season finishes it and exits 0, and the sweep must still stop
     there. With ``cpus``, the run and its env workers are pinned to that many claimed cores

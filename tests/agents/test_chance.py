@@ -13,7 +13,7 @@ import pytest
 
 from jaxvis.agents.chance import RandomConfig, ZeroConfig, make_chance
 from jaxvis.training.cli import CliError, parse_cli
-from jaxvis.training.loop import run_training
+from jaxvis.training.run import run_training
 
 BOX = gymnasium.spaces.Box(np.float32([-1, 0]), np.float32([1, 2]), dtype=np.float32)
 OBS = gymnasium.spaces.Box(0, 255, (4, 4, 3), np.uint8)

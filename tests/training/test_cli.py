@@ -17,7 +17,7 @@ from jaxvis.training.config import (
     build_run_config,
     write_config,
 )
-from jaxvis.training.loop import run_training
+from jaxvis.training.run import run_training
 
 
 @pytest.fixture

@@ -16,7 +16,7 @@ from jaxvis.envs.vector import make_vector_env
 from jaxvis.networks import NetworkConfig
 from jaxvis.training.build import agent_obs_space
 from jaxvis.training.collect import Collector, Segment, act_per_env, episode_stats
-from jaxvis.training.evaluation import deterministic_act, evaluate
+from jaxvis.training.evaluation import deterministic_act, evaluate, sampled_policy
 from jaxvis.training.seeds import over_seeds
 
 SEEDS, ENVS, STEPS = 2, 2, 24
@@ -88,17 +88,27 @@ def test_ready_first_rows_equal_lockstep_rows(pool, goals):
     assert np.abs(lockstep.action).max() > 1.0
 
 
-@pytest.mark.parametrize("goals", [False, True])
-def test_ready_first_validation_plays_the_lockstep_episodes(pool, goals):
-    """The deterministic policy on envs that run out of step: each env plays its quota of
-    the same episodes as in lockstep (7 episodes over 2 envs per seed: quotas 4 and 3)."""
+@pytest.mark.parametrize("goals, mode", [(False, "deterministic"), (True, "deterministic"),
+                                         (True, "sampled")])  # fmt: skip
+def test_ready_first_validation_plays_the_lockstep_episodes(pool, goals, mode):
+    """The deterministic or the sampled policy on envs that run out of step: each env plays
+    its quota of the same episodes as in lockstep (7 episodes over 2 envs per seed: quotas 4
+    and 3); a sampled action depends on the env and its step alone, so it replays too."""
     agent, states = agent_and_states(pool, goals)
     act = over_seeds(functools.partial(deterministic_act, agent))
+    if mode == "sampled":
+        keys = jax.random.split(jax.random.key(5), SEEDS)
+        sample = over_seeds(functools.partial(act_per_env, agent))
+        act = sampled_policy(sample, keys, pool.single_action_space)
     args = (pool, act, states, SEEDS, 7, 11, goals)
     lockstep, ready = evaluate(*args, ready_first=False), evaluate(*args, ready_first=True)
     np.testing.assert_array_equal(ready[0], lockstep[0])
     np.testing.assert_array_equal(ready[1], lockstep[1])
     assert np.all(lockstep[1] > 0)
+    if mode == "sampled":  # the samples, not the mean: other episodes than the mean plays
+        mean = over_seeds(functools.partial(deterministic_act, agent))
+        assert not np.array_equal(evaluate(pool, mean, states, SEEDS, 7, 11, goals)[1],
+                                  lockstep[1])  # fmt: skip
 
 
 class _Stop(Exception):

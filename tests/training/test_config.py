@@ -62,6 +62,7 @@ def test_defaults_are_ipg_on_kuka_with_the_spec_protocol():
         ({"checkpoint_every": 0}, "RunConfig.checkpoint_every=0"),
         ({"seed": -1}, "RunConfig.seed=-1"),
         ({"seed_path": "pmap"}, "RunConfig.seed_path='pmap'"),
+        ({"eval_mode": "greedy"}, "RunConfig.eval_mode='greedy'"),
         ({"update_loop": "while"}, "RunConfig.update_loop='while'"),
         ({"agent": SACConfig()}, "RunConfig.agent='SACConfig'"),
         ({"season_steps": 1020}, "RunConfig.season_steps=1020"),

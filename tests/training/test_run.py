@@ -41,7 +41,7 @@ SMOKE = [
         ],
     ),
     ("sac", ["--her", "success"]),
-    ("ppo", ["--stack", "3", "--lstm"]),
+    ("ppo", ["--stack", "3", "--lstm", "--eval-mode", "both"]),
     # A state-vector gymnasium task (the MLP torso); 200 steps finish one episode a season.
     ("ipg", ["--env", "Pendulum-v1", "--season-steps", "200"]),
 ]
@@ -56,7 +56,9 @@ def test_cli_trains_two_seeds_and_writes_finite_metrics(tmp_path, algo, extra):
     assert [(r["seed"], r["season"]) for r in rows] == [("0", "0"), ("1", "0"), ("0", "1"),
                                                         ("1", "1")]  # fmt: skip
     her = extra[extra.index("--her") + 1] if "--her" in extra else "none"
-    assert tuple(rows[0]) == metric_columns(algo, her)
+    mode = extra[extra.index("--eval-mode") + 1] if "--eval-mode" in extra else "deterministic"
+    assert tuple(rows[0]) == metric_columns(algo, her, mode)
+    assert ("val_sampled_score" in rows[0]) == (mode == "both")
     if her != "none":  # the fraction of relabelled copies rewarded
         assert all(0.0 <= float(r["her/relabel_reward_rate"]) <= 1.0 for r in rows)
     for row in rows:

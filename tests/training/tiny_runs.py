@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from jaxvis.training.cli import main_exit_code
-from jaxvis.training.loop import run_training
+from jaxvis.training.run import run_training
 
 ROOT = Path(__file__).resolve().parents[2]
 # One env per seed (not auto): the 32-step seasons must finish ImageReach episodes.
