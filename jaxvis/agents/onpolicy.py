@@ -28,6 +28,15 @@ the first epoch whose mean ``approx_kl`` (measured on each minibatch before its 
 it, as Stable-Baselines3's ``target_kl`` does per minibatch; ``update/epochs`` reports the
 epochs run.
 
+The passes over the whole season that take no gradient (``V(s)`` and ``V(s')`` for GAE, the
+behaviour log-probs, IPG's control variate) run ``season_chunk`` steps at a time
+(:func:`season_passes`: a ``lax.map`` over the chunks, 64 steps by default), with the torso
+run once on a chunk's states (the heads share its features) and once on its next states. In
+one pass a stack-7 (state, goal) season is 14,336 frames through the torso, whose conv chunks
+unroll: the ``prepare`` program took 74 s to compile and 1.6 GB of XLA temp (Luong-0 + LSTM:
+324 s, 1.6 GB); in chunks 1.5 s and 67 MB (2.7 s, 71 MB), and a call is no slower
+(``benchmarks/memory.py``). The values equal the one-pass ones to float32 rounding.
+
 Each minibatch takes, by default, the original's two Adam steps: the actor loss, then the
 baseline loss on the params the actor step left, each with its own Adam state and each a full
 pass through the shared torso. ``joint_step=True`` takes one Adam step on
@@ -132,6 +141,10 @@ class OnPolicyConfig:
     # Stop the season's epochs after one whose mean approx KL exceeds this (SB3's target_kl);
     # None runs every epoch, as the original.
     target_kl: float | None = None
+    # Season steps per chunk of the update's no-gradient passes over the season (values of
+    # obs and next_obs, behaviour log-probs, IPG's control variate), a lax.map over chunks;
+    # 0: the whole season in one pass. Only memory and compile time change (module docstring).
+    season_chunk: int = 64
 
     def __post_init__(self) -> None:
         """Validates the shared fields (ValueError names the field and its value)."""
@@ -152,6 +165,8 @@ class OnPolicyConfig:
             check_bool(owner, name, getattr(self, name))
         check_field(owner, "likelihood", self.likelihood, self.likelihood in LIKELIHOODS,
                     f"one of {LIKELIHOODS}")  # fmt: skip
+        chunk = self.season_chunk
+        check_field(owner, "season_chunk", chunk, is_int(chunk) and chunk >= 0, "an int >= 0")
         kl = self.target_kl
         ok = kl is None or (is_real(kl) and kl > 0)
         check_field(owner, "target_kl", kl, ok, "None (every epoch runs) or a float > 0")
@@ -379,6 +394,100 @@ def minibatch_step(agent: Any, state: Any, actor_loss: ActorLoss, batch: SeasonB
                                     agent.baseline_optimizer, agent.networks, batch)  # fmt: skip
 
 
+def map_in_chunks(fn: Callable[..., Any], chunk: int, *xs: Any) -> Any:
+    """``fn(*xs)``, for an ``fn`` whose output rows depend only on the same rows of its inputs
+    (a forward pass without batch statistics), run ``chunk`` rows of the leading axis at a time.
+
+    A ``lax.map`` over the full chunks (one chunk's program, compiled once), then one call on
+    the remaining rows; ``chunk=0``, or no more rows than ``chunk``, calls ``fn`` once. A host
+    loop is not possible here: the update's stages are jitted (``training.updates``).
+    """
+    rows = jax.tree.leaves(xs)[0].shape[0]
+    if chunk == 0 or rows <= chunk:
+        return fn(*xs)
+    whole = rows - rows % chunk
+    head = jax.tree.map(lambda x: x[:whole].reshape(-1, chunk, *x.shape[1:]), xs)
+    out = jax.lax.map(lambda args: fn(*args), head)
+    out = jax.tree.map(lambda y: y.reshape(whole, *y.shape[2:]), out)
+    if whole == rows:
+        return out
+    tail = fn(*jax.tree.map(lambda x: x[whole:], xs))
+    return jax.tree.map(lambda a, b: jnp.concatenate([a, b]), out, tail)
+
+
+# extra(f_s, action) -> per-step values [B, ...] from the torso features of the states.
+ExtraFn = Callable[[jax.Array, jax.Array], Any]
+
+
+class SeasonPasses(NamedTuple):
+    """What the update takes from the params that collected the season, per step ``[N]``.
+
+    Attributes:
+        value: ``V(s_t)``.
+        next_value: ``V(s'_t)``.
+        log_pi_old: behaviour log-probs ``[N]`` (joint) or ``[N, A]`` of the stored actions.
+        extra: what the agent's ``extra(f_s, action)`` gave (IPG's control variate), or None.
+    """
+
+    value: jax.Array
+    next_value: jax.Array
+    log_pi_old: jax.Array
+    extra: Any
+
+
+def _passes(
+    networks: Networks,
+    params: Params,
+    per_dimension: bool,
+    extra: ExtraFn | None,
+    obs: jax.Array,
+    next_obs: jax.Array,
+    action: jax.Array,
+) -> SeasonPasses:
+    """One chunk's passes: the torso once on the states, once on the next states."""
+    f_s = networks.features(params, obs)
+    log_pi_old, _ = policy_log_prob(networks, params, f_s, action, per_dimension)
+    more = None if extra is None else extra(f_s, action)
+    return SeasonPasses(networks.value_apply(params, f_s), networks.value(params, next_obs),
+                        log_pi_old, more)  # fmt: skip
+
+
+def season_passes(
+    networks: Networks,
+    params: Params,
+    rollout: Transition,
+    per_dimension: bool,
+    chunk: int,
+    extra: ExtraFn | None = None,
+) -> SeasonPasses:
+    """The season's no-gradient passes (module docstring), ``chunk`` steps at a time
+    (:func:`map_in_chunks`; 0: the whole season in one pass); rows in time-major order."""
+    obs, next_obs, action = flatten_season((rollout.obs, rollout.next_obs, rollout.action))
+    fn = partial(_passes, networks, params, per_dimension, extra)
+    return jax.lax.stop_gradient(map_in_chunks(fn, chunk, obs, next_obs, action))
+
+
+def gae_targets(
+    rollout: Transition,
+    v_tm1: jax.Array,
+    v_t: jax.Array,
+    gamma: float,
+    gae_lambda: float,
+    time_limit_as_terminal: bool,
+) -> tuple[jax.Array, jax.Array]:
+    """GAE per env (vmapped over ``E``) from the values ``V(s_t)``, ``V(s'_t)`` ``[T, E]``;
+    returns ``(A, G^lambda)`` ``[T, E]`` (:func:`season_advantages`)."""
+    terminated = rollout.terminated
+    if time_limit_as_terminal:
+        env_limit = jnp.asarray(rollout.truncated).at[-1].set(False)
+        terminated = jnp.asarray(terminated) | env_limit
+    gae_fn = partial(gae, gamma=gamma, lambda_=gae_lambda)
+    adv = jax.vmap(gae_fn, in_axes=1, out_axes=1)(
+        rollout.reward, terminated, rollout.truncated, v_tm1, v_t
+    )
+    return jax.lax.stop_gradient(adv), jax.lax.stop_gradient(adv + v_tm1)
+
+
 def season_advantages(
     networks: Networks,
     params: Params,
@@ -394,24 +503,49 @@ def season_advantages(
     reproduces the original, which treated time limits as terminal. The season's last row
     ``t = T - 1`` is the harness's cut (``jaxvis.training.collect``), which the original did
     not have (its episodes ran on across seasons), so it bootstraps under either setting; an
-    env time limit that falls on that very step bootstraps with it.
+    env time limit that falls on that very step bootstraps with it. (The agents take the
+    values from :func:`season_passes`, with the log-probs; this is the same in one pass.)
     """
     v_tm1 = networks.value(params, rollout.obs)
     v_t = networks.value(params, rollout.next_obs)
-    terminated = rollout.terminated
-    if time_limit_as_terminal:
-        env_limit = jnp.asarray(rollout.truncated).at[-1].set(False)
-        terminated = jnp.asarray(terminated) | env_limit
-    gae_fn = partial(gae, gamma=gamma, lambda_=gae_lambda)
-    adv = jax.vmap(gae_fn, in_axes=1, out_axes=1)(
-        rollout.reward, terminated, rollout.truncated, v_tm1, v_t
-    )
-    return jax.lax.stop_gradient(adv), jax.lax.stop_gradient(adv + v_tm1)
+    return gae_targets(rollout, v_tm1, v_t, gamma, gae_lambda, time_limit_as_terminal)
+
+
+def prepare_season(
+    networks: Networks,
+    params: Params,
+    rollout: Transition,
+    config: OnPolicyConfig,
+    extra: ExtraFn | None = None,
+) -> tuple[SeasonPasses, jax.Array, jax.Array]:
+    """The season's passes in ``config.season_chunk`` chunks, and from them GAE's
+    ``(A, G^lambda)`` ``[T, E]`` (:func:`season_advantages`)."""
+    passes = season_passes(networks, params, rollout, config.per_dimension_ratio,
+                           config.season_chunk, extra)  # fmt: skip
+    v_tm1, v_t = (v.reshape(rollout.reward.shape) for v in passes[:2])
+    adv, target = gae_targets(rollout, v_tm1, v_t, config.gamma, config.gae_lambda,
+                              config.time_limit_as_terminal)  # fmt: skip
+    return passes, adv, target
 
 
 def flatten_season(tree: Any) -> Any:
     """``[T, E, ...] -> [T * E, ...]`` on every leaf (time-major order)."""
     return jax.tree.map(lambda x: jnp.reshape(x, (-1, *x.shape[2:])), tree)
+
+
+def season_batch(
+    rollout: Transition, log_pi_old: jax.Array, signal: jax.Array, target: jax.Array
+) -> SeasonBatch:
+    """The flattened season with its behaviour log-probs ``[N(, A)]`` and the signal
+    (advantages ``[T, E]``) normalised over the season (:func:`make_season_batch`)."""
+    obs, action = flatten_season((rollout.obs, rollout.action))
+    return SeasonBatch(
+        obs=obs,
+        action=action,
+        log_pi_old=jax.lax.stop_gradient(log_pi_old),
+        signal=normalize_advantages(signal.reshape(-1)),
+        target=target.reshape(-1),
+    )
 
 
 def make_season_batch(
@@ -422,7 +556,8 @@ def make_season_batch(
     target: jax.Array,
     per_dimension: bool,
 ) -> SeasonBatch:
-    """Flattens the season and adds the behaviour log-probs and the normalised signal.
+    """Flattens the season and adds the behaviour log-probs and the normalised signal (the
+    agents take the log-probs from :func:`season_passes`; this is the same in one pass).
 
     Args:
         signal: ``[T, E]`` raw learning signal (advantages), normalised here over the season.
@@ -431,13 +566,7 @@ def make_season_batch(
     obs, action = flatten_season((rollout.obs, rollout.action))
     f_s = networks.features(params, obs)
     log_pi_old, _ = policy_log_prob(networks, params, f_s, action, per_dimension)
-    return SeasonBatch(
-        obs=obs,
-        action=action,
-        log_pi_old=jax.lax.stop_gradient(log_pi_old),
-        signal=normalize_advantages(signal.reshape(-1)),
-        target=target.reshape(-1),
-    )
+    return season_batch(rollout, log_pi_old, signal, target)
 
 
 def minibatch_indices(key: PRNGKey, num_samples: int, num_minibatches: int) -> jax.Array:

@@ -448,11 +448,21 @@ def config_from_dict(data: Mapping[str, Any]) -> RunConfig:
 NOT_THE_METHOD = ("seed", "seeds", "seasons", "workers", "checkpoint_every", "seed_path")
 
 
+# Nested fields that change only speed, memory and compile time, never a result (to float
+# rounding; tested): chunk sizes of the torso's convolutions and of the season's passes.
+SPEED_ONLY = (("agent", "season_chunk"), ("agent", "network", "conv_chunk"))
+
+
 def method_key(config: RunConfig) -> str:
-    """The canonical JSON of ``config`` without :data:`NOT_THE_METHOD`: equal keys mean the
-    same method, so their runs' seeds pool (``experiments/plot.py``) and a sweep runs one of
-    them (``jaxvis.training.sweep``)."""
+    """The canonical JSON of ``config`` without :data:`NOT_THE_METHOD` and :data:`SPEED_ONLY`:
+    equal keys mean the same method, so their runs' seeds pool (``experiments/plot.py``) and
+    a sweep runs one of them (``jaxvis.training.sweep``)."""
     data = {k: v for k, v in config_to_dict(config).items() if k not in NOT_THE_METHOD}
+    for *parents, name in SPEED_ONLY:
+        table = data
+        for parent in parents:
+            table = table.get(parent, {})
+        table.pop(name, None)
     return json.dumps(data, sort_keys=True)
 
 

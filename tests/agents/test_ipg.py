@@ -1,6 +1,7 @@
 """IPG: config, the off-policy weight, the update contract, the TD target with the target
 network, the control variate, losses falling on a fixed batch, and learning on ImageReach."""
 
+import dataclasses
 import functools
 import time
 
@@ -23,7 +24,13 @@ from probe import (
 from jaxvis import replay
 from jaxvis.agents.ipg import IPGBatch, IPGConfig, ipg_critic_loss, ipg_policy_loss, make_ipg
 from jaxvis.agents.ipg.agent import control_variate, target_subset
-from jaxvis.agents.onpolicy import clipped_mean, flatten_season, policy_log_prob, season_advantages
+from jaxvis.agents.onpolicy import (
+    clipped_mean,
+    flatten_season,
+    map_in_chunks,
+    policy_log_prob,
+    season_advantages,
+)
 from jaxvis.losses.policy import clipped_surrogate_loss, dpg_loss
 from jaxvis.networks import NetworkConfig
 from jaxvis.types import Transition
@@ -101,6 +108,9 @@ def make_batch(seed: int = 0) -> IPGBatch:
         ({"network": small_network(num_q=2)}, r"IPGConfig.network.num_q=2 .*allowed: 1"),
         ({"network": small_network(heads=("actor", "baseline"))}, r"network.heads"),
         ({"network": small_network(policy="tanh_gaussian")}, r"network.policy"),
+        ({"season_chunk": -1}, r"IPGConfig.season_chunk=-1 is not allowed; allowed: an int >= 0"),
+        ({"season_chunk": 2.0}, r"IPGConfig.season_chunk=2.0 .*an int >= 0"),
+        ({"season_chunk": True}, r"IPGConfig.season_chunk=True .*an int >= 0"),
     ],
 )
 def test_config_rejects_bad_values(overrides, match):
@@ -122,11 +132,89 @@ def test_defaults_paper_table_and_off_policy_weight():
     assert IPGConfig(control_variate=True).off_policy_weight == 1.0  # Gu et al. Alg. 1: b = 1
     paper = IPGConfig.paper_table()
     assert (paper.gamma, paper.learning_rate) == (0.995, 0.002)
+    assert config.season_chunk == 64  # benchmarks/memory.py
 
 
 def test_make_ipg_rejects_bad_spaces():
     with pytest.raises(ValueError, match="symmetric"):
         make_ipg(small_config(), OBS, gymnasium.spaces.Box(0.0, 1.0, (2,), np.float32))
+
+
+# ---- the season's passes in chunks -----------------------------------------------------------
+
+# Every torso kind: plain CNN, attention, a frame stack, the CNN-LSTM, and (state, goal) pairs.
+TORSOS = {
+    "plain": {},
+    "luong-0": {"attention": "luong", "arch": 0},
+    "bahdanau-2": {"attention": "bahdanau", "arch": 2},
+    "stack-3": {"frame_stack": 3},
+    "stack-3-lstm": {"frame_stack": 3, "use_lstm": True},
+    "goal-pairs": {"goal_conditioned": True},
+}
+
+
+def torso_agent(kind: str, **overrides):
+    """An IPG agent with the control variate (every chunked pass) on the torso ``kind``, and
+    the shape of one observation."""
+    network = small_network(**TORSOS[kind])
+    shape = IMAGE if network.frame_stack == 1 else (network.frame_stack, *IMAGE)
+    shape = (2, *shape) if network.goal_conditioned else shape
+    space = gymnasium.spaces.Box(0, 255, shape, np.uint8)
+    config = small_config(network=network, control_variate=True, **overrides)
+    return make_ipg(config, space, ACTIONS), shape
+
+
+def torso_rollout(shape: tuple[int, ...], lead: tuple[int, int], seed: int = 0) -> Transition:
+    """:func:`make_transitions` ``[lead]`` with observations of ``shape``."""
+    rows = make_transitions(seed, lead)
+    rng = np.random.default_rng(seed + 1)
+    images = lambda: rng.integers(0, 256, (*lead, *shape), dtype=np.uint8)  # noqa: E731
+    return rows._replace(obs=images(), next_obs=images())
+
+
+def with_chunk(agent, chunk: int):
+    """``agent`` with ``season_chunk=chunk`` (same networks and optimisers)."""
+    return dataclasses.replace(agent, config=dataclasses.replace(agent.config, season_chunk=chunk))
+
+
+@pytest.mark.parametrize("kind", list(TORSOS))
+@pytest.mark.parametrize("chunk", [3, 4])  # with a remainder (10 = 3 + 3 + 3 + 1), and without
+def test_the_season_passes_in_chunks_equal_one_pass(kind, chunk):
+    """Values, behaviour log-probs, control variate and DPG scale of a 10-step season, in
+    chunks against one batch: equal to float32 rounding, for every torso."""
+    whole, shape = torso_agent(kind, season_chunk=0)
+    params = whole.init(jax.random.key(1)).params
+    rollout = torso_rollout(shape, (5, E))
+    expected = jax.jit(whole._season_batch)(params, rollout)
+    got = jax.jit(with_chunk(whole, chunk)._season_batch)(params, rollout)
+    chex.assert_trees_all_close(got, expected, rtol=1e-5, atol=1e-6)
+
+
+def test_map_in_chunks_keeps_the_rows_of_trees_in_order():
+    xs = (jnp.arange(7.0), {"b": jnp.arange(14.0).reshape(7, 2)})
+    fn = lambda a, tree: {"sum": a[:, None] + tree["b"], "a": 2 * a}  # noqa: E731
+    for chunk in (0, 1, 2, 3, 7, 8):
+        chex.assert_trees_all_equal(map_in_chunks(fn, chunk, *xs), fn(*xs))
+
+
+def prepare_convs(agent, shape: tuple[int, ...], steps: int) -> int:
+    """Convolutions in the jaxpr of ``prepare`` on a season of ``steps x E`` steps."""
+    state = agent.init(jax.random.key(0))
+    batch = IPGBatch(torso_rollout(shape, (steps, E)), torso_rollout(shape, (EPOCHS, REPLAY)))
+    return str(jax.make_jaxpr(agent.prepare)(state, batch, jax.random.key(1))).count("conv_gen")
+
+
+def test_the_prepare_program_holds_one_chunk_whatever_the_season_length():
+    """In chunks the program of the season's passes holds one chunk's torso (the lax.map
+    body): its size does not grow with the season. In one pass it does, as the torso's conv
+    chunks (2 frames here) unroll."""
+    agent, shape = torso_agent("stack-3", season_chunk=4)
+    agent = make_ipg(dataclasses.replace(agent.config, network=dataclasses.replace(
+        agent.config.network, conv_chunk=2)), gymnasium.spaces.Box(0, 255, shape, np.uint8),
+        ACTIONS)  # fmt: skip
+    assert prepare_convs(agent, shape, 4) == prepare_convs(agent, shape, 16)
+    whole = with_chunk(agent, 0)
+    assert prepare_convs(whole, shape, 16) > prepare_convs(whole, shape, 4)
 
 
 # ---- update contract -------------------------------------------------------------------------

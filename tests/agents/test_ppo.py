@@ -85,6 +85,7 @@ def make_rollout(seed: int = 0, steps: int = T, envs: int = E) -> Transition:
         ({"network": small_network(policy="tanh_gaussian")}, r"network.policy='tanh_gaussian'"),
         ({"network": small_network(heads=("actor",))}, r"network.heads=\('actor',\)"),
         ({"network": small_network(norm="batch")}, r"network.norm='batch'"),
+        ({"season_chunk": -8}, r"PPOConfig.season_chunk=-8 is not allowed; allowed: an int >= 0"),
     ],
 )
 def test_config_rejects_bad_values(overrides, match):
@@ -185,6 +186,23 @@ def test_season_batch_is_flat_normalised_and_per_dimension_on_request():
     assert batch.obs.shape == (T * E, *IMAGE) and batch.log_pi_old.shape == (T * E, 2)
     np.testing.assert_allclose([jnp.mean(batch.signal), jnp.std(batch.signal)], [0, 1], atol=1e-5)
     np.testing.assert_array_equal(batch.target, np.arange(T * E))  # time-major flattening
+
+
+@pytest.mark.parametrize("per_dimension", [False, True])
+def test_prepare_in_chunks_equals_one_pass(per_dimension):
+    """PPO's season batch with its passes in chunks of 3 steps (10 = 3 + 3 + 3 + 1), and in
+    one pass, equals the one built by season_advantages and make_season_batch (every torso
+    kind: tests/agents/test_ipg.py)."""
+    whole = make_agent(season_chunk=0, per_dimension_ratio=per_dimension)
+    chunked = make_agent(season_chunk=3, per_dimension_ratio=per_dimension)
+    state, rollout, key = whole.init(jax.random.key(0)), make_rollout(steps=5), jax.random.key(1)
+    adv, target = season_advantages(whole.networks, state.params, rollout, 0.9, 0.7, False)
+    expected = make_season_batch(whole.networks, state.params, rollout, adv, target,
+                                 per_dimension)  # fmt: skip
+    for agent in (whole, chunked):
+        got, keys = jax.jit(agent.prepare)(state, rollout, key)
+        chex.assert_trees_all_close(got, expected, rtol=1e-5, atol=1e-6)
+        chex.assert_trees_all_equal(*map(jax.random.key_data, (keys, jax.random.split(key, 2))))
 
 
 # ---- update contract -----------------------------------------------------------------------

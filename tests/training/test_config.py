@@ -24,6 +24,7 @@ from jaxvis.training.config import (
     implied_overrides,
     load_override_file,
     merge_overrides,
+    method_key,
     parse_set_override,
     read_config,
     write_config,
@@ -362,3 +363,16 @@ def test_write_and_read_config(tmp_path):
     (tmp_path / "bad" / CONFIG_FILENAME).write_text("{not json")
     with pytest.raises(ValueError, match="could not be read"):
         read_config(tmp_path / "bad")
+
+
+def test_the_method_key_ignores_chunk_sizes_but_not_the_method():
+    """Chunk sizes change speed and memory only, so runs that differ in them pool and share
+    a sweep's store; a learning rate is the method."""
+    base = build_run_config({"algo": "ipg", "env": "kuka"})
+    chunked = apply_overrides(base, {"agent": {"season_chunk": 0, "network": {"conv_chunk": 8}}})
+    assert chunked.agent.season_chunk == 0 and chunked.agent.network.conv_chunk == 8
+    assert method_key(chunked) == method_key(base)
+    assert method_key(apply_overrides(base, {"agent": {"learning_rate": 1e-3}})) != method_key(base)
+    sac = build_run_config({"algo": "sac", "env": "kuka"})  # no season_chunk: nothing to drop
+    sac_chunked = apply_overrides(sac, {"agent": {"network": {"conv_chunk": 8}}})
+    assert method_key(sac_chunked) == method_key(sac)

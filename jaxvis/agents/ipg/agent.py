@@ -53,15 +53,14 @@ from jaxvis.agents.onpolicy import (
     SeasonBatch,
     check_rollout,
     clipped_mean,
-    flatten_season,
     init_params,
-    make_season_batch,
     minibatch_step,
     onpolicy_parts,
     policy_log_prob,
     policy_stats,
+    prepare_season,
     scan_minibatches,
-    season_advantages,
+    season_batch,
 )
 from jaxvis.losses.policy import NORMALIZE_EPS, ipg_actor_loss, taylor_advantage
 from jaxvis.losses.value import mse_loss, td_target
@@ -126,7 +125,13 @@ def control_variate(
 ) -> jax.Array:
     """``A_w(s, a) = grad_a Q_w(s, mu(s)) (a - mu(s))`` ``[N]`` (``losses.taylor_advantage``)
     for the env actions ``a = clip(action)``."""
-    f_s = networks.features(params, obs)
+    return features_control_variate(networks, params, networks.features(params, obs), action)
+
+
+def features_control_variate(
+    networks: Networks, params: Params, f_s: jax.Array, action: jax.Array
+) -> jax.Array:
+    """:func:`control_variate` from the torso features ``f_s [N, F]`` of the states."""
     mu = clipped_mean(networks, params, f_s)
     dq_da = jax.grad(_q_sum)(mu, networks, params, f_s)
     return taylor_advantage(dq_da, env_action(networks, action), mu)
@@ -253,17 +258,14 @@ class IPGAgent(OnPolicyMethods):
         """Shared GAE; with the control variate the signal is ``A - A_w`` before normalising
         and the DPG scale ``1 / std(A - A_w)`` (module docstring), else 1."""
         cfg = self.config
-        adv, target = season_advantages(
-            self.networks, params, rollout, cfg.gamma, cfg.gae_lambda, cfg.time_limit_as_terminal
-        )
+        extra = partial(features_control_variate, self.networks, params)
+        passes, adv, target = prepare_season(self.networks, params, rollout, cfg,
+                                             extra if cfg.control_variate else None)  # fmt: skip
         dpg_scale = jnp.ones((), jnp.float32)
         if cfg.control_variate:
-            obs, action = flatten_season((rollout.obs, rollout.action))
-            adv = adv - control_variate(self.networks, params, obs, action).reshape(adv.shape)
+            adv = adv - passes.extra.reshape(adv.shape)
             dpg_scale = 1.0 / (jnp.std(adv) + NORMALIZE_EPS)
-        season = make_season_batch(
-            self.networks, params, rollout, adv, target, cfg.per_dimension_ratio
-        )
+        season = season_batch(rollout, passes.log_pi_old, adv, target)
         return season, jax.lax.stop_gradient(dpg_scale)
 
     def _onpolicy_step(

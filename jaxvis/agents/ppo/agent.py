@@ -27,13 +27,13 @@ from jaxvis.agents.onpolicy import (
     SeasonBatch,
     check_rollout,
     init_params,
-    make_season_batch,
     minibatch_step,
     onpolicy_parts,
     policy_log_prob,
     policy_stats,
+    prepare_season,
     scan_minibatches,
-    season_advantages,
+    season_batch,
 )
 from jaxvis.agents.ppo.config import PPOConfig
 from jaxvis.losses.policy import clipped_surrogate_loss
@@ -114,17 +114,8 @@ class PPOAgent(OnPolicyMethods):
         """The season batch (GAE from the unchanged params) and one key per epoch."""
         check_rollout(rollout, self.obs_shape, self.action_dim, self.config.network)
         cfg = self.config
-        adv, target = season_advantages(
-            self.networks,
-            state.params,
-            rollout,
-            cfg.gamma,
-            cfg.gae_lambda,
-            cfg.time_limit_as_terminal,
-        )
-        batch = make_season_batch(
-            self.networks, state.params, rollout, adv, target, cfg.per_dimension_ratio
-        )
+        passes, adv, target = prepare_season(self.networks, state.params, rollout, cfg)
+        batch = season_batch(rollout, passes.log_pi_old, adv, target)
         return batch, jax.random.split(key, cfg.num_epochs)
 
     def epoch(
