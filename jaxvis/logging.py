@@ -250,6 +250,7 @@ class RunProgress:
     def __post_init__(self) -> None:
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.season = 0
+        self._running = 0  # the season whose phases the line shows (its checkpoint is after)
         self.val = math.nan
         self._season_start = self._phase_start = self.clock()
         self._phase = "collecting"
@@ -269,7 +270,8 @@ class RunProgress:
     def start_season(self, season: int) -> None:
         """Season ``season`` (0-based) starts now, collecting: shown at once, as every phase."""
         with self._lock:
-            self.season, self._season_start = season, self.clock()
+            self.season = self._running = season
+            self._season_start = self.clock()
             self._phase, self._phase_start = "collecting", self._season_start
             self._last_shown = -math.inf
         self.update(0, 0, math.nan)
@@ -314,7 +316,7 @@ class RunProgress:
 
     def _line(self, now: float) -> str:
         steps_done, episodes, score = self._collected
-        parts = [f"season {self.season + 1}/{self.seasons}",
+        parts = [f"season {self._running + 1}/{self.seasons}",
                  f"{self._phase} {format_duration(now - self._phase_start)}"]  # fmt: skip
         if self._phase == "collecting":
             elapsed = max(now - self._season_start, 1e-9)

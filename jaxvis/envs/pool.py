@@ -14,9 +14,12 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import pickle
 import signal
+import sys
 import time
 import traceback
+import types
 from collections.abc import Callable, Sequence
 from multiprocessing.connection import Connection, wait
 from typing import Any
@@ -135,6 +138,24 @@ def _serve(env: gym.Env, command: str, data: Any) -> tuple:
     raise ValueError(f"unknown command {command!r}")
 
 
+@contextlib.contextmanager
+def _bare_main(env_fns: Sequence[EnvFn], context: str):
+    """Starts spawned workers with an empty ``__main__`` where the env factories need nothing
+    from it. ``spawn`` runs each child by importing the parent's main script or ``-m`` module
+    first; for ``run.py`` that is JAX, flax and the agents, about 190 MB a worker that only
+    steps PyBullet (a Kuka worker: 303 MB, 114 MB with a bare ``__main__``). Factories that
+    name something of ``__main__`` (a wrapper defined in the user's script) keep it."""
+    main = sys.modules.get("__main__")
+    if context != "spawn" or main is None or b"__main__" in pickle.dumps(list(env_fns)):
+        yield
+        return
+    sys.modules["__main__"] = types.ModuleType("__main__")
+    try:
+        yield
+    finally:
+        sys.modules["__main__"] = main
+
+
 class _InfoBatch:
     """Batches K per-env infos with gymnasium's own rules (``VectorEnv._add_info`` sizes its
     arrays by ``self.num_envs``, which for a ready-first batch is K, not the pool size)."""
@@ -189,14 +210,15 @@ class EnvPool(VectorEnv):
         ctx = mp.get_context(context)
         self._conns: list[Connection] = []
         self._procs = []
-        for w in range(self.num_workers):
-            parent, child = ctx.Pipe()
-            owned = {i: env_fns[i] for i in range(w, self.num_envs, self.num_workers)}
-            proc = ctx.Process(target=_worker, args=(child, owned), daemon=True)
-            proc.start()
-            child.close()
-            self._conns.append(parent)
-            self._procs.append(proc)
+        with _bare_main(env_fns, context):
+            for w in range(self.num_workers):
+                parent, child = ctx.Pipe()
+                owned = {i: env_fns[i] for i in range(w, self.num_envs, self.num_workers)}
+                proc = ctx.Process(target=_worker, args=(child, owned), daemon=True)
+                proc.start()
+                child.close()
+                self._conns.append(parent)
+                self._procs.append(proc)
         self._sentinels = {proc.sentinel: w for w, proc in enumerate(self._procs)}
         self._conn_worker = {conn: w for w, conn in enumerate(self._conns)}
         self._wait_list = [*self._conns, *self._sentinels]

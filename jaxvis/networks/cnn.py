@@ -33,14 +33,34 @@ KERAS_BN_MOMENTUM = 0.99
 # longer per chunk, so they get chunks of the same pixel count (the measurements are in
 # benchmarks/README.md, "The learner alone").
 CPU_CONV_CHUNK_PIXELS = 32 * 40 * 40
+# At most this many chunks per call with conv_chunk=None: the chunks are unrolled into the
+# program, and a stack-7 minibatch (1,792 frames with HER's goal pairs) in 22-frame chunks,
+# unrolled again over an epoch's minibatches, made an epoch XLA could not compile within 10
+# minutes and 8.7 GB (benchmarks/README.md, "What each program of a season holds").
+MAX_AUTO_CONV_CHUNKS = 8
 
 
-def auto_conv_chunk(frame_hw: tuple[int, int]) -> int:
-    """Frames per conv call for ``conv_chunk=None``: the CPU's pixel budget in frames of
-    ``frame_hw`` on the CPU backend, 0 (one call) on accelerators, which have no such cliff."""
+def auto_conv_chunk(frame_hw: tuple[int, int], frames: int = 0) -> int:
+    """Frames per conv call for ``conv_chunk=None``: on the CPU backend the pixel budget in
+    frames of ``frame_hw``, raised so that ``frames`` take at most ``MAX_AUTO_CONV_CHUNKS``
+    calls; 0 (one call) on accelerators, which have no such cliff."""
     if jax.default_backend() != "cpu":
         return 0
-    return max(1, CPU_CONV_CHUNK_PIXELS // (frame_hw[0] * frame_hw[1]))
+    budget = max(1, CPU_CONV_CHUNK_PIXELS // (frame_hw[0] * frame_hw[1]))
+    return max(budget, -(-frames // MAX_AUTO_CONV_CHUNKS))
+
+
+def max_pool_2x2(x: jax.Array) -> jax.Array:
+    """``nn.max_pool(x, (2, 2), strides=(2, 2), padding='SAME')`` on ``[..., H, W, C]`` by a
+    reshape and a max: the same values, but on XLA:CPU ``nn.max_pool``'s gradient (a
+    select-and-scatter) kept temp memory growing with every unrolled step of an update (657 /
+    1,033 / 1,786 MB for 1 / 2 / 4 steps of three conv blocks on 1,792 frames; this: 306 MB
+    each). At exact ties the gradient is shared among them instead of all going to one."""
+    *lead, height, width, channels = x.shape
+    pad = [(0, 0)] * len(lead) + [(0, height % 2), (0, width % 2), (0, 0)]
+    x = jnp.pad(x, pad, constant_values=-jnp.inf)
+    x = x.reshape(*lead, (height + 1) // 2, 2, (width + 1) // 2, 2, channels)
+    return jnp.max(x, axis=(-4, -2))
 
 
 class ChannelAffine(nn.Module):
@@ -104,7 +124,7 @@ class ConvBlock(nn.Module):
                 name="norm",
             )(x)
         if self.pool:
-            x = nn.max_pool(x, (2, 2), strides=(2, 2), padding="SAME")
+            x = max_pool_2x2(x)
         return x
 
 
@@ -124,7 +144,8 @@ class FeatureNetwork(nn.Module):
         lstm_units: 0 for no LSTM, else the LSTM width (requires ``frame_stack > 1``).
         conv_chunk: frames per call of the conv blocks (the frames of all batch and stack
             axes are split into consecutive chunks and the outputs concatenated); 0 runs
-            them on all frames at once; None picks :func:`auto_conv_chunk`. Ignored with
+            them on all frames at once; None picks :func:`auto_conv_chunk` (at most
+            ``MAX_AUTO_CONV_CHUNKS`` calls). Ignored with
             ``norm='batch'``, whose statistics are over the whole batch.
     """
 
@@ -175,7 +196,7 @@ class FeatureNetwork(nn.Module):
 
         chunk, frames = self.conv_chunk, x.reshape(-1, *x.shape[-3:])
         if chunk is None:
-            chunk = auto_conv_chunk(x.shape[-3:-1])
+            chunk = auto_conv_chunk(x.shape[-3:-1], frames.shape[0])
         if chunk == 0 or frames.shape[0] <= chunk or self.norm == "batch":
             return apply(x)
         parts = [apply(frames[i : i + chunk]) for i in range(0, frames.shape[0], chunk)]

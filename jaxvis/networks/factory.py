@@ -80,7 +80,8 @@ class NetworkConfig:
     conv_filters: tuple[int, ...] = (16, 32, 32)  # filters of the 5x5 stride-2 conv blocks
     torso_hidden: tuple[int, ...] = (128, 128, 64)  # Dense widths; last = feature size
     # Frames per call of the conv blocks (0: all at once; None: cnn.auto_conv_chunk, 22
-    # Kuka or 32 Racecar frames on the CPU, one call on accelerators). Only the speed changes.
+    # Kuka or 32 Racecar frames on the CPU, in at most 8 calls; one call on accelerators).
+    # Only the speed, memory and compile time change.
     conv_chunk: int | None = None
     # Heads (docs/protocol.md §14).
     heads: tuple[str, ...] = HEADS  # which heads get params: 'actor', 'critic', 'baseline'

@@ -3,8 +3,11 @@ dead and hung workers."""
 
 import os
 import signal
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,6 +24,7 @@ from jaxvis.envs.vector import (
     unflatten_seeds,
 )
 
+ROOT = Path(__file__).resolve().parents[2]
 REACH = "jaxvis/ImageReach-v0"
 # Big moves and a short limit, so both terminations and truncations occur within 12 steps.
 FAST_EPISODES = {"max_steps": 4, "step_size": 0.5}
@@ -282,3 +286,42 @@ def test_an_idle_pools_dead_worker_is_seen_from_outside_without_waiting():
     finally:
         close_promptly(pool)
     assert pool.sentinels() == [] and pool.dead_worker() is None
+
+
+WORKER_IMPORTS = """
+import sys
+from pathlib import Path
+import gymnasium
+import jax  # the main module imports JAX, as run.py's does
+from jaxvis.envs.vector import make_vector_env
+
+
+class Doubled(gymnasium.ObservationWrapper):  # defined in __main__: its workers need it
+    def observation(self, obs):
+        return obs // 2
+
+
+def jax_loaded(pid):
+    return "jaxlib" in Path(f"/proc/{pid}/maps").read_text()
+
+
+if __name__ == "__main__":
+    plain = make_vector_env("jaxvis/ImageReach-v0", 1, 1, workers=2)
+    wrapped = make_vector_env("jaxvis/ImageReach-v0", 1, 1, workers=2, wrappers=(Doubled,))
+    for env in (plain, wrapped):
+        env.reset(seed=0)
+        env.step(env.action_space.sample())
+    print(jax_loaded(plain._procs[0].pid), jax_loaded(wrapped._procs[0].pid))
+    plain.close(), wrapped.close()
+"""
+
+
+def test_spawned_workers_do_not_import_the_parents_main_module(tmp_path):
+    """A worker only steps envs: it does not load JAX because the parent's main script did
+    (spawn imports it in every child), unless its env factories need that script (a wrapper
+    defined there), which then still works."""
+    script = tmp_path / "main_with_jax.py"
+    script.write_text(WORKER_IMPORTS)
+    shown = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                           check=True, env={**os.environ, "PYTHONPATH": str(ROOT)})  # fmt: skip
+    assert shown.stdout.split() == ["False", "True"], shown.stderr

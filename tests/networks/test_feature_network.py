@@ -2,13 +2,14 @@
 
 from functools import partial
 
+import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from jaxvis.networks import FeatureNetwork, KerasLSTMCell
-from jaxvis.networks.cnn import auto_conv_chunk
+from jaxvis.networks.cnn import auto_conv_chunk, max_pool_2x2
 
 KUKA = (48, 48, 3)
 RACECAR = (40, 40, 3)
@@ -166,6 +167,32 @@ def test_auto_conv_chunk_is_a_pixel_budget_on_the_cpu(images):
     ]  # fmt: skip
     net, obs = FeatureNetwork(), images((33, *RACECAR))  # conv_chunk=None: 32 + 1 frames
     assert _conv_count(net, net.init(jax.random.key(0), obs[:1]), obs) == 3 * 2
+    # At most 8 calls: a stack-7 minibatch of (state, goal) pairs, 1,792 frames, in 8 of 224.
+    assert auto_conv_chunk((48, 48), 1792) == 224 and auto_conv_chunk((48, 48), 128) == 22
+    obs = images((300, 16, 16, 3))  # 200-frame budget: 2 calls; capped: still 2
+    assert _conv_count(net, net.init(jax.random.key(0), obs[:1]), obs) == 3 * 2
+    obs = images((17 * 8 + 1, 4, 4, 3))  # a budget of 3,200 frames: one call
+    assert _conv_count(net, net.init(jax.random.key(0), obs[:1]), obs) == 3
+
+
+def test_the_lstm_torsos_max_pool_equals_flaxs_forward_and_gradient():
+    """``max_pool_2x2`` (a reshape and a max, whose gradient needs no select-and-scatter) on
+    even and odd sizes: flax's values, and its gradient where there are no ties."""
+
+    def flax_pool(v):
+        return nn.max_pool(v, (2, 2), strides=(2, 2), padding="SAME")
+
+    def weighted(pool, weights):
+        return jax.grad(lambda v: jnp.sum(pool(v) * weights))
+
+    x = jax.random.normal(jax.random.key(3), (2, 7, 6, 5))  # continuous: no ties
+    for y in (x, x[:, :6, :5]):
+        np.testing.assert_array_equal(max_pool_2x2(y), flax_pool(y))
+        weights = jax.random.normal(jax.random.key(4), flax_pool(y).shape)
+        grads = [weighted(pool, weights)(y) for pool in (max_pool_2x2, flax_pool)]
+        np.testing.assert_array_equal(*grads)
+    tie = jnp.ones((1, 2, 2, 1))  # at a tie the gradient is shared
+    np.testing.assert_allclose(jax.grad(lambda v: jnp.sum(max_pool_2x2(v)))(tie), 0.25)
 
 
 def test_conv_chunks_are_not_used_with_batch_norm(images):
