@@ -253,7 +253,7 @@ class RunProgress:
         self._running = 0  # the season whose phases the line shows (its checkpoint is after)
         self.val = math.nan
         self._season_start = self._phase_start = self.clock()
-        self._phase = "collecting"
+        self._phase = "starting"  # building the run, compiling its first programs
         self._collected = (0, 0, math.nan)  # env steps, episodes, mean score so far
         self._season_times: list[float] = []
         self._last_shown = -math.inf
