@@ -270,11 +270,11 @@ class Trainer:
         cfg = self.config
         seed = cfg.seed + EVAL_SEED_OFFSET + self.counters.season * self.eval_env.num_envs
         self.guard.set_phase("validating")
-        keys = _eval_keys(state, self.counters.season)
-        sampled = sampled_policy(self.sample_act, keys, self.eval_env.single_action_space)
-        policies = {"val": sampled if cfg.eval_mode == "sampled" else self.eval_act}
-        if cfg.eval_mode == "both":
-            policies["val_sampled"] = sampled
+        policies = {} if cfg.eval_mode == "sampled" else {"val": self.eval_act}
+        if cfg.eval_mode != "deterministic":  # only then the season's sampling keys
+            keys = _eval_keys(state, self.counters.season)
+            sampled = sampled_policy(self.sample_act, keys, self.eval_env.single_action_space)
+            policies["val_sampled" if cfg.eval_mode == "both" else "val"] = sampled
         row = {}
         for prefix, act in policies.items():
             score, length = evaluate(self.eval_env, act, state.agent, cfg.seeds,
