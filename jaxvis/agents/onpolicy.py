@@ -50,7 +50,7 @@ import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
-from typing import Any, NamedTuple, Self
+from typing import Any, ClassVar, NamedTuple, Self
 
 import chex
 import gymnasium
@@ -66,7 +66,7 @@ from jaxvis.agents.base import (
     make_loss_optimizer,
     prefixed,
 )
-from jaxvis.losses import gae, mse_loss, normalize_advantages
+from jaxvis.losses import broadcast_mse_loss, gae, mse_loss, normalize_advantages
 from jaxvis.networks import (
     NetworkConfig,
     Networks,
@@ -145,6 +145,10 @@ class OnPolicyConfig:
     # obs and next_obs, behaviour log-probs, IPG's control variate), a lax.map over chunks;
     # 0: the whole season in one pass. Only memory and compile time change (module docstring).
     season_chunk: int = 64
+    # The original IPG's baseline loss broadcast [128] targets against [128, 1] values: its
+    # gradient pulls every V(s) to the minibatch's mean lambda-return (losses.value.
+    # broadcast_mse_loss). Its PPO squeezed the shapes (element-wise, the default).
+    baseline_broadcast: bool = False
 
     def __post_init__(self) -> None:
         """Validates the shared fields (ValueError names the field and its value)."""
@@ -161,7 +165,8 @@ class OnPolicyConfig:
         for name in ("num_epochs", "num_minibatches"):
             value = getattr(self, name)
             check_field(owner, name, value, is_int(value) and value >= 1, "an int >= 1")
-        for name in ("per_dimension_ratio", "time_limit_as_terminal", "joint_step"):
+        for name in ("per_dimension_ratio", "time_limit_as_terminal", "joint_step",
+                     "baseline_broadcast"):  # fmt: skip
             check_bool(owner, name, getattr(self, name))
         check_field(owner, "likelihood", self.likelihood, self.likelihood in LIKELIHOODS,
                     f"one of {LIKELIHOODS}")  # fmt: skip
@@ -318,11 +323,18 @@ def policy_stats(
     }
 
 
+def value_regression(prediction: jax.Array, target: jax.Array, broadcast: bool) -> jax.Array:
+    """The baseline's loss on ``[B]`` values and lambda-returns: element-wise MSE, or the
+    original IPG's ``[B, B]`` broadcast (``losses.value.broadcast_mse_loss``)."""
+    return (broadcast_mse_loss if broadcast else mse_loss)(prediction, target)
+
+
 def baseline_loss(
-    params: Params, networks: Networks, batch: SeasonBatch
+    params: Params, networks: Networks, batch: SeasonBatch, broadcast: bool = False
 ) -> tuple[jax.Array, Metrics]:
-    """``mean((G^lambda - V(s))^2)`` on a minibatch, element-wise ``[B]`` against ``[B]``."""
-    return mse_loss(networks.value(params, batch.obs), batch.target), {}
+    """``mean((G^lambda - V(s))^2)`` on a minibatch, element-wise ``[B]`` against ``[B]``
+    (or :func:`value_regression`'s broadcast)."""
+    return value_regression(networks.value(params, batch.obs), batch.target, broadcast), {}
 
 
 def _actor_loss_on_images(
@@ -338,17 +350,20 @@ def actor_then_baseline_step(
     baseline_optimizer: optax.GradientTransformation,
     networks: Networks,
     batch: SeasonBatch,
+    broadcast: bool = False,
 ) -> tuple[Any, Metrics]:
     """One actor step on ``actor_loss``, then one baseline step on ``batch`` (the original's
-    order). ``state`` has ``params``, ``actor_opt_state``, ``baseline_opt_state``.
+    order; ``broadcast``: :func:`value_regression`). ``state`` has ``params``,
+    ``actor_opt_state``, ``baseline_opt_state``.
     """
     params, actor_opt, _, actor_aux = gradient_step(
         _actor_loss_on_images, actor_optimizer, state.params, state.actor_opt_state,
         actor_loss, networks, batch.obs,
     )  # fmt: skip
     params, baseline_opt, value_loss, _ = gradient_step(
-        baseline_loss, baseline_optimizer, params, state.baseline_opt_state, networks, batch
-    )
+        baseline_loss, baseline_optimizer, params, state.baseline_opt_state, networks, batch,
+        broadcast,
+    )  # fmt: skip
     state = state.replace(params=params, actor_opt_state=actor_opt, baseline_opt_state=baseline_opt)
     return state, {**prefixed(actor_aux, "actor"), "baseline/loss": value_loss}
 
@@ -359,11 +374,12 @@ def _joint_loss(
     networks: Networks,
     batch: SeasonBatch,
     baseline_coef: float,
+    broadcast: bool,
 ) -> tuple[jax.Array, tuple[Metrics, jax.Array]]:
     """``L_actor + c_V mean((G^lambda - V(s))^2)`` with the torso run once on ``batch.obs``."""
     f_s = networks.features(params, batch.obs)
     actor, actor_aux = actor_loss(params, f_s)
-    value = mse_loss(networks.value_apply(params, f_s), batch.target)
+    value = value_regression(networks.value_apply(params, f_s), batch.target, broadcast)
     return actor + baseline_coef * value, (actor_aux, value)
 
 
@@ -374,12 +390,13 @@ def joint_step(
     networks: Networks,
     batch: SeasonBatch,
     baseline_coef: float,
+    broadcast: bool = False,
 ) -> tuple[Any, Metrics]:
     """One step of ``optimizer`` (on ``state.actor_opt_state``) on the joint loss
     ``L_actor + baseline_coef * L_V`` (Stable-Baselines3's PPO, with ``vf_coef``)."""
     params, opt_state, _, (actor_aux, value_loss) = gradient_step(
         _joint_loss, optimizer, state.params, state.actor_opt_state,
-        actor_loss, networks, batch, baseline_coef,
+        actor_loss, networks, batch, baseline_coef, broadcast,
     )  # fmt: skip
     state = state.replace(params=params, actor_opt_state=opt_state)
     return state, {**prefixed(actor_aux, "actor"), "baseline/loss": value_loss}
@@ -387,11 +404,13 @@ def joint_step(
 
 def minibatch_step(agent: Any, state: Any, actor_loss: ActorLoss, batch: SeasonBatch):
     """The configured minibatch step of a PPO or IPG ``agent`` (module docstring)."""
-    if agent.config.joint_step:
+    cfg = agent.config
+    if cfg.joint_step:
         return joint_step(state, actor_loss, agent.actor_optimizer, agent.networks, batch,
-                          agent.config.baseline_coef)  # fmt: skip
+                          cfg.baseline_coef, cfg.baseline_broadcast)  # fmt: skip
     return actor_then_baseline_step(state, actor_loss, agent.actor_optimizer,
-                                    agent.baseline_optimizer, agent.networks, batch)  # fmt: skip
+                                    agent.baseline_optimizer, agent.networks, batch,
+                                    cfg.baseline_broadcast)  # fmt: skip
 
 
 def map_in_chunks(fn: Callable[..., Any], chunk: int, *xs: Any) -> Any:
@@ -612,17 +631,27 @@ def kl_exceeded(target_kl: float, metrics: Metrics) -> jax.Array:
     return jnp.mean(metrics["actor/approx_kl"]) > target_kl
 
 
-def finish_season(state: Any, metrics: Metrics) -> tuple[Any, Metrics]:
+def _epoch_mean(ran: jax.Array, values: jax.Array, skip_nan: bool) -> jax.Array:
+    """Mean of per-epoch ``values`` over the epochs that ran (and, ``skip_nan``, where the
+    value is defined); NaN where no epoch counts."""
+    counted = (ran > 0) & ~jnp.isnan(values) if skip_nan else ran > 0
+    return jnp.sum(jnp.where(counted, values, 0.0)) / jnp.sum(counted)
+
+
+def finish_season(
+    state: Any, metrics: Metrics, sparse: tuple[str, ...] = ()
+) -> tuple[Any, Metrics]:
     """End of a season's update: count it (``state.step + 1``) and average the per-epoch
     metrics ``[num_epochs]`` over the epochs that ran (all of them unless ``target_kl``
-    stopped the update early; ``update/epochs`` counts them)."""
+    stopped the update early; ``update/epochs`` counts them). The ``sparse`` metrics are NaN
+    in an epoch where they are undefined (a replay batch without a success) and average over
+    the epochs where they are defined; a NaN anywhere else stays, so a diverged loss shows."""
     metrics = dict(metrics)
     ran = metrics.pop(EPOCH_RAN, None)
     if ran is None:
         ran = jnp.ones(jax.tree.leaves(metrics)[0].shape, jnp.float32)
-    count = jnp.sum(ran)
-    means = jax.tree.map(lambda m: jnp.sum(jnp.where(ran > 0, m, 0.0)) / count, metrics)
-    return state.replace(step=state.step + 1), {**means, "update/epochs": count}
+    means = {name: _epoch_mean(ran, m, name in sparse) for name, m in metrics.items()}
+    return state.replace(step=state.step + 1), {**means, "update/epochs": jnp.sum(ran)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -637,6 +666,8 @@ class OnPolicyMethods:
     baseline_optimizer: optax.GradientTransformation
     obs_shape: tuple[int, ...]
     action_dim: int
+    # Metrics that an epoch may leave undefined (NaN); finish_season skips them there.
+    sparse_metrics: ClassVar[tuple[str, ...]] = ()
 
     def act(
         self, state: Any, obs: jax.Array, key: PRNGKey, deterministic: bool = False
@@ -648,7 +679,7 @@ class OnPolicyMethods:
         )
 
     def finish(self, state: Any, metrics: Metrics) -> tuple[Any, Metrics]:
-        return finish_season(state, metrics)
+        return finish_season(state, metrics, self.sparse_metrics)
 
     @property
     def stops_early(self) -> bool:

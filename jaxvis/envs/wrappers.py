@@ -1,4 +1,5 @@
-"""Host-side observation wrappers: RGBA -> RGB, OpenCV-style area resize, frame stacking.
+"""Host-side observation wrappers: RGBA -> RGB, OpenCV-style area resize, frame stacking,
+and the mark of an episode's first observation (the original's missing /255).
 
 Observations stay uint8 throughout (they become float32 only inside the jitted network).
 Time limits use ``gymnasium.wrappers.TimeLimit`` directly.
@@ -128,3 +129,38 @@ class FrameStack(FrameStackObservation):
         # Recorded first so the env spec reproduces this class's own signature.
         gym.utils.RecordConstructorArgs.__init__(self, num_stack=num_stack)
         super().__init__(env, num_stack, padding_type="reset")
+
+
+# The value of the mark channel on an episode's first observation (0 elsewhere).
+FIRST_MARK = 255
+
+
+class MarkFirstObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
+    """Appends a mark channel, uint8 [H, W, C] -> [H, W, C + 1]: ``FIRST_MARK`` on the
+    observation ``reset`` returns when ``active``, 0 on every other.
+
+    The original's PPO and non-HER IPG divided an observation by 255 except the one after
+    each episode reset (docs/protocol.md §16.2); a network built with
+    ``NetworkConfig.first_obs_unscaled`` reads this channel and leaves marked frames in
+    [0, 255]. ``active=False`` (validation envs) gives the same shape with every frame scaled.
+    """
+
+    def __init__(self, env: gym.Env, active: bool = True) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, active=active)
+        gym.ObservationWrapper.__init__(self, env)
+        height, width, channels = _require_image_space(env.observation_space).shape
+        self.active = bool(active)
+        self.observation_space = spaces.Box(0, 255, (height, width, channels + 1), np.uint8)
+        self._mark = 0
+
+    def reset(self, **kwargs):
+        self._mark = FIRST_MARK if self.active else 0
+        return super().reset(**kwargs)
+
+    def step(self, action):
+        self._mark = 0
+        return super().step(action)
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        mark = np.full((*observation.shape[:-1], 1), self._mark, np.uint8)
+        return np.concatenate([observation, mark], axis=-1)

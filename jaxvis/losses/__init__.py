@@ -11,9 +11,17 @@ from jaxvis.losses.policy import (
 )
 from jaxvis.losses.returns import episode_discounts, gae, lambda_returns
 from jaxvis.losses.temperature import default_target_entropy, temperature_loss
-from jaxvis.losses.value import mse_loss, soft_q_target, td_target
+from jaxvis.losses.value import (
+    broadcast_mse_loss,
+    broadcast_td_loss,
+    mse_loss,
+    soft_q_target,
+    td_target,
+)
 
 __all__ = [
+    "broadcast_mse_loss",
+    "broadcast_td_loss",
     "clipped_surrogate",
     "clipped_surrogate_loss",
     "default_target_entropy",

@@ -67,3 +67,46 @@ def mse_loss(prediction: chex.Array, target: chex.Array) -> jax.Array:
     chex.assert_equal_shape([prediction, target])
     chex.assert_type([prediction, target], float)
     return jnp.mean(jnp.square(jax.lax.stop_gradient(target) - prediction))
+
+
+def broadcast_mse_loss(prediction: chex.Array, target: chex.Array) -> jax.Array:
+    """The original's IPG baseline loss: ``mean_{i, j} (target_j - prediction_i)^2``.
+
+    A ``[B]`` target against a ``[B, 1]`` prediction broadcasts to ``[B, B]``. Its gradient,
+    ``-(2 / B) (mean(target) - prediction_i)`` for each ``i``, is that of :func:`mse_loss`
+    against the batch-mean target ``mean(target)``: every prediction is pulled to the block
+    mean, not to its own target. (The value is larger by ``var(target)``.)
+
+    Args:
+        prediction: ``[B]``.
+        target: ``[B]``, held constant.
+    """
+    chex.assert_rank([prediction, target], 1)
+    chex.assert_equal_shape([prediction, target])
+    chex.assert_type([prediction, target], float)
+    target = jax.lax.stop_gradient(target)
+    return jnp.mean(jnp.square(target[None, :] - prediction[:, None]))
+
+
+def broadcast_td_loss(
+    q_tm1: chex.Array, r_t: chex.Array, terminated_t: chex.Array, q_t: chex.Array, gamma: float
+) -> jax.Array:
+    """The original's IPG critic loss: ``mean_{i, j} (r_j + gamma (1 - d_j) Q'_i - Q_i)^2``.
+
+    ``r + gamma (1 - d) Q'`` with ``r, d`` of shape ``[B]`` and ``Q'`` of shape ``[B, 1]`` is
+    ``[B, B]``, ``y[i, j] = r_j + gamma (1 - d_j) Q'_i``, regressed by ``Q [B, 1]``. The
+    gradient on ``Q_i`` is that of the element-wise TD loss against
+    ``mean(r) + gamma (1 - mean(d)) Q'_i``: no transition's own reward reaches its own Q.
+
+    Args:
+        q_tm1: ``[B]`` ``Q(s, a)``.
+        r_t: ``[B]`` rewards.
+        terminated_t: ``[B]`` bool or float terminal flags.
+        q_t: ``[B]`` bootstrap values ``Q'(s', mu'(s'))``, held constant.
+        gamma: discount.
+    """
+    chex.assert_rank([q_tm1, r_t, terminated_t, q_t], 1)
+    chex.assert_equal_shape([q_tm1, r_t, terminated_t, q_t])
+    not_terminated = 1.0 - jnp.asarray(terminated_t, jnp.float32)
+    y = r_t[None, :] + gamma * not_terminated[None, :] * q_t[:, None]
+    return jnp.mean(jnp.square(jax.lax.stop_gradient(y) - q_tm1[:, None]))

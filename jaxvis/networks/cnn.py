@@ -147,6 +147,9 @@ class FeatureNetwork(nn.Module):
             them on all frames at once; None picks :func:`auto_conv_chunk` (at most
             ``MAX_AUTO_CONV_CHUNKS`` calls). Ignored with
             ``norm='batch'``, whose statistics are over the whole batch.
+        first_mark: the input's last channel is a mark (``envs.wrappers.MarkFirstObservation``):
+            frames whose mark is non-zero enter the conv blocks unscaled, in [0, 255], the
+            others divided by 255, as the original's PPO and non-HER IPG did.
     """
 
     conv_filters: Sequence[int] = (16, 32, 32)
@@ -158,10 +161,12 @@ class FeatureNetwork(nn.Module):
     frame_stack: int = 1
     lstm_units: int = 0
     conv_chunk: int | None = None
+    first_mark: bool = False
 
     @nn.compact
     def __call__(self, obs: jax.Array, train: bool = False) -> jax.Array:
-        """Maps ``uint8 [..., (S,) H, W, 3]`` to ``float32 [..., hidden[-1]]``."""
+        """Maps ``uint8 [..., (S,) H, W, 3]`` (``3 + 1`` channels with ``first_mark``) to
+        ``float32 [..., hidden[-1]]``."""
         frame_rank = 3 if self.frame_stack == 1 else 4
         self._check_input(obs, frame_rank)
         blocks = [
@@ -176,7 +181,7 @@ class FeatureNetwork(nn.Module):
             )
             for i, filters in enumerate(self.conv_filters)
         ]
-        x = self._conv_blocks(blocks, obs.astype(jnp.float32) / 255.0, train)
+        x = self._conv_blocks(blocks, self._scaled(obs), train)
         batch_shape = obs.shape[: obs.ndim - frame_rank]
         if self.lstm_units > 0:
             x = x.reshape(*batch_shape, self.frame_stack, -1)
@@ -184,6 +189,14 @@ class FeatureNetwork(nn.Module):
         else:
             x = x.reshape(*batch_shape, -1)
         return MLP(self.hidden, name="mlp")(x)
+
+    def _scaled(self, obs: jax.Array) -> jax.Array:
+        """float32 pixels: ``obs / 255``; with ``first_mark``, the mark channel dropped and
+        marked frames left unscaled."""
+        if not self.first_mark:
+            return obs.astype(jnp.float32) / 255.0
+        pixels, mark = obs[..., :-1].astype(jnp.float32), obs[..., :1, :1, -1:]
+        return jnp.where(mark > 0, pixels, pixels / 255.0)
 
     def _conv_blocks(self, blocks: list[ConvBlock], x: jax.Array, train: bool) -> jax.Array:
         """The conv blocks on ``x [..., H, W, C]`` -> ``[..., h, w, C']``; with more than

@@ -36,7 +36,7 @@ from jaxvis.networks.cnn import FeatureNetwork
 from jaxvis.networks.heads import LOG_STD_BOUNDS, EnsembleQHead, GaussianActorHead, ValueHead
 from jaxvis.networks.mlp import VectorTorso
 from jaxvis.types import Params
-from jaxvis.validation import check_choice, check_field, check_int, is_int, is_real
+from jaxvis.validation import check_bool, check_choice, check_field, check_int, is_int, is_real
 
 ATTENTIONS = ("none", "luong", "bahdanau")
 ARCHS = (0, 1, 2, 3)
@@ -83,6 +83,10 @@ class NetworkConfig:
     # Kuka or 32 Racecar frames on the CPU, in at most 8 calls; one call on accelerators).
     # Only the speed, memory and compile time change.
     conv_chunk: int | None = None
+    # The original's PPO and non-HER IPG skipped /255 on each episode's first observation:
+    # True reads a last mark channel (envs.wrappers.MarkFirstObservation) and leaves marked
+    # frames in [0, 255] (docs/protocol.md §16.2).
+    first_obs_unscaled: bool = False
     # Heads (docs/protocol.md §14).
     heads: tuple[str, ...] = HEADS  # which heads get params: 'actor', 'critic', 'baseline'
     policy: str = "clipped_gaussian"  # PPO/IPG tanh*bound mean | 'tanh_gaussian' (SAC)
@@ -124,6 +128,13 @@ class NetworkConfig:
                     f"NetworkConfig.{name}={getattr(self, name)!r} is not allowed with "
                     f"torso='mlp'; allowed: {plain!r} (it is an image option)"
                 )
+        check_bool("NetworkConfig", "first_obs_unscaled", self.first_obs_unscaled)
+        if self.first_obs_unscaled and (self.torso == "mlp" or self.goal_conditioned):
+            raise ValueError(
+                "NetworkConfig.first_obs_unscaled=True is not allowed with "
+                f"torso={self.torso!r}, goal_conditioned={self.goal_conditioned}; allowed: "
+                "the CNN torso on plain observations (the original's PPO and non-HER IPG)"
+            )
         if self.use_lstm and self.frame_stack < 2:
             raise ValueError(
                 f"NetworkConfig.use_lstm=True needs frame_stack >= 2, got {self.frame_stack}"
@@ -296,6 +307,7 @@ def make_networks(config: NetworkConfig, action_dim: int) -> Networks:
             frame_stack=config.frame_stack,
             lstm_units=config.lstm_units if config.use_lstm else 0,
             conv_chunk=config.conv_chunk,
+            first_mark=config.first_obs_unscaled,
         )
     )
     actor = GaussianActorHead(

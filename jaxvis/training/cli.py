@@ -95,7 +95,13 @@ def _add_model_options(parser: argparse.ArgumentParser) -> None:
     add("--arch", type=int, choices=ARCHS, help="attention combine architecture (paper Fig. 3)")
     add("--stack", type=int, metavar="N", help="stack N frames (paper: 7)")
     add("--lstm", action="store_true", default=None, help="CNN-LSTM torso (needs --stack > 1)")
-    add("--preset", choices=PRESETS, help="hyperparameters: the original code's or the paper's")
+    add(
+        "--preset",
+        choices=PRESETS,
+        help="'code': the original code's hyperparameters (default); 'paper-table': the paper's; "
+        "'original': the code's values and every code path the original had "
+        "(docs/protocol.md §16)",
+    )
     add("--config", metavar="FILE", help="YAML or TOML overrides of the config (nested keys)")
     add(
         "--set",

@@ -3,7 +3,8 @@
 Sources, lowest priority first:
 1. the algorithm's default agent config (``XConfig()``, or ``XConfig.paper_table()`` with
    ``preset='paper-table'``), plus what follows from other choices: HER turns on
-   ``network.goal_conditioned`` and a state-vector env the MLP torso;
+   ``network.goal_conditioned`` and a state-vector env the MLP torso; then
+   ``preset='original'``'s switches (:func:`preset_overrides`);
 2. the flat CLI options (``--attention`` -> ``agent.network.attention``, ``--stack`` ->
    ``agent.network.frame_stack``, ``--lstm`` -> ``agent.network.use_lstm``, ...);
 3. the ``--config`` file (YAML or TOML: a nested mapping of field names);
@@ -49,7 +50,19 @@ CHANCE_ALGOS = ("random", "zero")
 ALGOS = ("sac", "ppo", "ipg", *CHANCE_ALGOS)
 AGENT_CONFIGS: dict[str, type] = {"sac": SACConfig, "ppo": PPOConfig, "ipg": IPGConfig,
                                   "random": RandomConfig, "zero": ZeroConfig}  # fmt: skip
-PRESETS = ("code", "paper-table")
+PRESETS = ("code", "paper-table", "original")
+# ``--preset original``: the authors' code paths per algorithm, bugs included, that jaxvis
+# corrects by default (docs/protocol.md §16, its preset column). The code's hyperparameters
+# are the defaults already. HER-dependent switches are in :func:`preset_overrides`.
+ORIGINAL_AGENT: dict[str, dict[str, Any]] = {
+    "ppo": {"likelihood": "clipped_action", "per_dimension_ratio": True,
+            "time_limit_as_terminal": True},
+    "ipg": {"likelihood": "clipped_action", "per_dimension_ratio": True,
+            "time_limit_as_terminal": True, "off_policy_scale": "original", "target_keep": 0.0,
+            "dpg_through_critic_state": True, "baseline_broadcast": True,
+            "critic_broadcast": True},
+    "sac": {"actor_trains_torso": True},
+}  # fmt: skip
 ENV_ALIASES = {
     "kuka": "jaxvis/KukaDiverseObject-v0",
     "kuka-test": "jaxvis/KukaDiverseObjectTest-v0",
@@ -201,8 +214,28 @@ def auto_envs_per_seed(seeds: int, season_steps: int, cpus: int | None = None) -
     return max(e for e in range(1, target + 1) if season_steps % e == 0)
 
 
+def preset_overrides(preset: str, algo: str, her: Any) -> dict[str, Any]:
+    """The nested overrides ``preset`` implies beyond :func:`default_agent` (lowest priority
+    after the implied ones): for 'original', :data:`ORIGINAL_AGENT`; the missing /255 on each
+    episode's first observation (PPO and IPG without HER); critics blind to the goal (HER);
+    the sampled validation policy (SAC, and IPG without HER). Nothing for the other presets
+    or a chance baseline."""
+    if preset != "original" or algo in CHANCE_ALGOS:
+        return {}
+    with_her = her != "none"
+    network: dict[str, Any] = {}
+    if algo in ("ppo", "ipg") and not with_her:
+        network["first_obs_unscaled"] = True
+    if with_her:
+        network["critic_sees_goal"] = False
+    agent = {**ORIGINAL_AGENT[algo], **({"network": network} if network else {})}
+    sampled = algo == "sac" or (algo == "ipg" and not with_her)
+    return {"agent": agent, **({"eval_mode": "sampled"} if sampled else {})}
+
+
 def default_agent(algo: str, preset: str = "code") -> AgentConfig:
-    """The algorithm's agent config with the original code's or the paper table's values."""
+    """The algorithm's agent config with the original code's or the paper table's values
+    ('original' starts from the code's values: :func:`preset_overrides` adds the rest)."""
     _check_choice("algo", algo, ALGOS)
     if preset not in PRESETS:
         raise ValueError(f"preset={preset!r} is not allowed; allowed: one of {PRESETS}")
@@ -394,18 +427,20 @@ def implied_overrides(algo: str, her: Any, env: Any = None) -> dict[str, Any]:
 def build_run_config(options: Mapping[str, Any]) -> RunConfig:
     """The RunConfig from flat CLI options (keys as ``argparse`` dests; None = not given).
 
-    Keys: ``preset`` ('code' | 'paper-table'), ``config`` (a file path), ``set`` (a list of
-    ``key=value`` strings), ``set_values`` (a mapping of dotted keys to parsed values, applied
-    after ``set``), the network options of ``NETWORK_OPTIONS`` and the RunConfig fields
-    of ``RUN_OPTIONS``. See the module docstring for the order.
+    Keys: ``preset`` ('code' | 'paper-table' | 'original'), ``config`` (a file path),
+    ``set`` (a list of ``key=value`` strings), ``set_values`` (a mapping of dotted keys to
+    parsed values, applied after ``set``), the network options of ``NETWORK_OPTIONS`` and
+    the RunConfig fields of ``RUN_OPTIONS``. See the module docstring for the order.
     """
     requested = requested_overrides(options)
     algo = coerce_value("RunConfig.algo", str, requested.get("algo", RunConfig.algo))
     her = requested.get("her", RunConfig.her)
-    base = RunConfig(algo=algo, agent=default_agent(algo, options.get("preset") or "code"))
+    preset = options.get("preset") or "code"
+    base = RunConfig(algo=algo, agent=default_agent(algo, preset))
     env = requested.get("env", RunConfig.env)
     implied = implied_overrides(algo, her, env)
-    return apply_overrides(base, merge_overrides(implied, requested))
+    preset_layer = preset_overrides(preset, algo, her)
+    return apply_overrides(base, merge_overrides(implied, preset_layer, requested))
 
 
 def _to_json(value: Any) -> Any:

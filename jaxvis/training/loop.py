@@ -23,7 +23,7 @@ import numpy as np
 from jaxvis.checkpoint import Checkpointer
 from jaxvis.envs.spaces import adapter_wrappers
 from jaxvis.envs.vector import EnvWorkerDied, make_vector_env
-from jaxvis.envs.wrappers import FrameStack
+from jaxvis.envs.wrappers import FrameStack, MarkFirstObservation
 from jaxvis.logging import MetricsCSV, RunProgress, TensorBoardWriter, peak_resident_mb
 from jaxvis.training.build import AGENTS, build_run
 from jaxvis.training.collect import Collector, EpisodeStats, SeasonCollection, act_per_env
@@ -76,17 +76,22 @@ def metric_columns(algo: str, her: str = "none", eval_mode: str = "deterministic
     return (*BASE_COLUMNS, *sampled, *loss_columns(algo, her), *TAIL_COLUMNS)
 
 
-def env_wrappers(config: RunConfig) -> tuple:
+def env_wrappers(config: RunConfig, training: bool = False) -> tuple:
     """The wrappers every sub-env gets: float32 vectors, actions in [-1, 1]
-    (``envs.spaces``), and a frame stack when the network stacks."""
-    stack = config.agent.network.frame_stack
+    (``envs.spaces``), the first-observation mark when the network reads one (active only in
+    ``training`` envs: validation scales every frame), and a frame stack when the network
+    stacks."""
+    network = config.agent.network
+    stack = network.frame_stack
     wrappers = adapter_wrappers(config.env)
+    if network.first_obs_unscaled:
+        wrappers = (*wrappers, functools.partial(MarkFirstObservation, active=training))
     if stack > 1:
         wrappers = (*wrappers, functools.partial(FrameStack, num_stack=stack))
     return wrappers
 
 
-def make_env(config: RunConfig, timeout_s: float | None = None):
+def make_env(config: RunConfig, timeout_s: float | None = None, training: bool = False):
     """The ``S * E`` sub-envs, wrapped by :func:`env_wrappers`; a worker that does not answer
     within ``timeout_s`` raises ``EnvWorkerHung``."""
     return make_vector_env(
@@ -94,7 +99,7 @@ def make_env(config: RunConfig, timeout_s: float | None = None):
         config.seeds,
         config.envs_per_seed,
         workers=config.workers,
-        wrappers=env_wrappers(config),
+        wrappers=env_wrappers(config, training),
         timeout_s=timeout_s,
     )
 
@@ -115,7 +120,7 @@ class Trainer:
     def __post_init__(self) -> None:
         cfg = self.config
         # Validation gets its own envs of the same kind (seeded apart at reset).
-        self.env = make_env(cfg, self.env_timeout_s)
+        self.env = make_env(cfg, self.env_timeout_s, training=True)
         self.eval_env = make_env(cfg, self.env_timeout_s)
         self.guard.watch(self.env, self.eval_env)
         self.parts = build_run(cfg, self.env.single_observation_space, self.env.single_action_space)

@@ -35,9 +35,10 @@ the normalised ``A`` and ``b = nu``, as the original.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
-from typing import ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import chex
 import gymnasium
@@ -62,8 +63,8 @@ from jaxvis.agents.onpolicy import (
     scan_minibatches,
     season_batch,
 )
-from jaxvis.losses.policy import NORMALIZE_EPS, ipg_actor_loss, taylor_advantage
-from jaxvis.losses.value import mse_loss, td_target
+from jaxvis.losses.policy import NORMALIZE_EPS, dpg_loss, ipg_actor_loss, taylor_advantage
+from jaxvis.losses.value import broadcast_td_loss, mse_loss, td_target
 from jaxvis.networks import Networks
 from jaxvis.types import Metrics, Params, PRNGKey, Transition
 
@@ -137,6 +138,38 @@ def features_control_variate(
     return taylor_advantage(dq_da, env_action(networks, action), mu)
 
 
+def _actor_terms(
+    actor: Params,
+    params: Params,
+    f_s: jax.Array,
+    f_replay: jax.Array,
+    f_critic: jax.Array,
+    networks: Networks,
+    batch: SeasonBatch,
+    config: IPGConfig,
+    dpg_weight: jax.Array | float,
+) -> tuple[jax.Array, tuple[jax.Array, jax.Array, Metrics]]:
+    """``(loss, (dpg_term, q_mu, stats))`` of :func:`ipg_policy_loss` with the actor head's
+    params ``actor`` in place of ``params['actor']``; ``dpg_term = -b mean Q_w(s, mu(s))``."""
+    params = {**params, "actor": actor}
+    per_dim = config.per_dimension_ratio
+    log_pi, log_std = policy_log_prob(networks, params, f_s, batch.action, per_dim)
+    q_mu = networks.q_apply(params, f_critic, clipped_mean(networks, params, f_replay))[..., 0]
+    interpolated = ipg_actor_loss(log_pi, batch.log_pi_old, batch.signal, q_mu, config.nu,
+                                  dpg_weight, config.clip_epsilon, per_dim)  # fmt: skip
+    stats = policy_stats(log_pi, batch.log_pi_old, log_std, config.clip_epsilon)
+    loss = interpolated - config.entropy_coef * stats["entropy"]
+    return loss, (dpg_weight * dpg_loss(q_mu), q_mu, stats)
+
+
+def _dpg_grad_share(terms: Callable[..., Any], actor: Params) -> jax.Array:
+    """``||g_DPG|| / ||g_total||`` over the actor head's params, with the torso features
+    held fixed (``terms``: :func:`_actor_terms` with every other argument bound)."""
+    total = jax.grad(lambda a: terms(a)[0])(actor)
+    dpg = jax.grad(lambda a: terms(a)[1][0])(actor)
+    return optax.tree.norm(dpg) / (optax.tree.norm(total) + NORMALIZE_EPS)
+
+
 def ipg_policy_loss(
     params: Params,
     f_s: jax.Array,
@@ -151,28 +184,39 @@ def ipg_policy_loss(
     ``losses.policy.ipg_actor_loss`` with ``b = config.off_policy_weight * dpg_scale``
     (``dpg_scale``: ``1 / std(A - A_w)`` with the control variate, module docstring);
     ``batch`` is an on-policy minibatch ``[B]`` with torso features ``f_s [B, F]``,
-    ``replay_obs`` the epoch's replay states ``[B']``.
+    ``replay_obs`` the epoch's replay states ``[B']``. Metrics split the loss into its DPG
+    term ``dpg_term`` and the rest ``clip_term``, and give ``dpg_grad_share``, the DPG term's
+    share of the gradient on the actor head (:func:`_dpg_grad_share`).
     """
-    per_dim = config.per_dimension_ratio
-    log_pi, log_std = policy_log_prob(networks, params, f_s, batch.action, per_dim)
     f_replay = networks.features(params, replay_obs)
     # The DPG gradient is grad_a Q * grad_theta mu: the critic's state input is a constant
     # unless the original's extra path (torso trained to inflate Q) is asked for.
     f_critic = f_replay if config.dpg_through_critic_state else jax.lax.stop_gradient(f_replay)
-    q_mu = networks.q_apply(params, f_critic, clipped_mean(networks, params, f_replay))[..., 0]
-    interpolated = ipg_actor_loss(
-        log_pi,
-        batch.log_pi_old,
-        batch.signal,
-        q_mu,
-        config.nu,
-        config.off_policy_weight * dpg_scale,
-        config.clip_epsilon,
-        per_dim,
+    weight = config.off_policy_weight * dpg_scale
+    terms = partial(_actor_terms, params=params, f_s=f_s, f_replay=f_replay, f_critic=f_critic,
+                    networks=networks, batch=batch, config=config, dpg_weight=weight)  # fmt: skip
+    loss, (dpg_term, q_mu, stats) = terms(params["actor"])
+    fixed = jax.lax.stop_gradient((params, f_s, f_replay, f_critic))
+    share = _dpg_grad_share(
+        partial(terms, params=fixed[0], f_s=fixed[1], f_replay=fixed[2], f_critic=fixed[3]),
+        fixed[0]["actor"],
     )
-    stats = policy_stats(log_pi, batch.log_pi_old, log_std, config.clip_epsilon)
-    loss = interpolated - config.entropy_coef * stats["entropy"]
-    return loss, {"loss": loss, "q_mu": jnp.mean(q_mu), **stats}
+    return loss, {"loss": loss, "clip_term": loss - dpg_term, "dpg_term": dpg_term,
+                  "dpg_grad_share": share, "q_mu": jnp.mean(q_mu), **stats}  # fmt: skip
+
+
+def q_success_gap(q: jax.Array, reward: jax.Array) -> jax.Array:
+    """``mean Q(s, a)`` over the transitions with reward > 0 minus over those with reward
+    <= 0, ``[B]`` -> ``[]``: whether the critic separates successes from failures on a
+    sparse 0/1 reward (NaN when the batch lacks either kind)."""
+    success = reward > 0
+    q = jax.lax.stop_gradient(q)
+    n_success, n_fail = jnp.sum(success), jnp.sum(~success)
+    gap = (
+        jnp.sum(jnp.where(success, q, 0.0)) / n_success
+        - jnp.sum(jnp.where(success, 0.0, q)) / n_fail
+    )
+    return jnp.where((n_success > 0) & (n_fail > 0), gap, jnp.nan)
 
 
 def ipg_critic_loss(
@@ -181,18 +225,24 @@ def ipg_critic_loss(
     target_params: Params,
     replay: Transition,
     gamma: float,
+    broadcast: bool = False,
 ) -> tuple[jax.Array, Metrics]:
     """TD(0) loss ``mean((y - Q_w(s, a))^2)``, ``y = r + gamma (1 - term) Q'(s', mu'(s'))``.
 
-    Element-wise on a replay batch ``[B]`` (no ``[B, B]`` broadcast); truncated steps
-    bootstrap. The target uses the target torso, actor mean and critic.
+    Element-wise on a replay batch ``[B]``, or with ``broadcast`` the original's ``[B, B]``
+    (``losses.value.broadcast_td_loss``); truncated steps bootstrap. The target uses the
+    target torso, actor mean and critic. Aux: ``q_gap`` (:func:`q_success_gap`).
     """
     f_next = networks.features(target_params, replay.next_obs)
     mu_next = clipped_mean(networks, target_params, f_next)
     q_next = networks.q_apply(target_params, f_next, mu_next)[..., 0]
-    y = jax.vmap(partial(td_target, gamma=gamma))(replay.reward, replay.terminated, q_next)
     q = networks.q(params, replay.obs, env_action(networks, replay.action))[..., 0]
-    return mse_loss(q, y), {}
+    if broadcast:
+        loss = broadcast_td_loss(q, replay.reward, replay.terminated, q_next, gamma)
+    else:
+        y = jax.vmap(partial(td_target, gamma=gamma))(replay.reward, replay.terminated, q_next)
+        loss = mse_loss(q, y)
+    return loss, {"q_gap": q_success_gap(q, replay.reward)}
 
 
 @dataclass(frozen=True)
@@ -206,8 +256,10 @@ class IPGAgent(OnPolicyMethods):
     # The names of update's metrics (a season's means over its epochs), in metrics.csv order.
     metric_names: ClassVar[tuple[str, ...]] = (
         "actor/loss", "actor/q_mu", "actor/approx_kl", "actor/clip_fraction", "actor/entropy",
-        "baseline/loss", "critic/loss", "update/epochs",
+        "baseline/loss", "critic/loss", "update/epochs", "actor/clip_term", "actor/dpg_term",
+        "actor/dpg_grad_share", "critic/q_gap",
     )  # fmt: skip
+    sparse_metrics: ClassVar[tuple[str, ...]] = ("critic/q_gap",)
     config: IPGConfig
     critic_optimizer: optax.GradientTransformation
 
@@ -251,8 +303,8 @@ class IPGAgent(OnPolicyMethods):
         step = partial(self._onpolicy_step, replay.obs, dpg_scale)
         cfg = self.config
         state, metrics = scan_minibatches(step, state, season, key, cfg.num_minibatches, unroll)
-        state, critic_loss = self._critic_step(state, replay)
-        return state, {**metrics, "critic/loss": critic_loss}
+        state, critic_metrics = self._critic_step(state, replay)
+        return state, {**metrics, **critic_metrics}
 
     def _season_batch(self, params: Params, rollout: Transition) -> tuple[SeasonBatch, jax.Array]:
         """Shared GAE; with the control variate the signal is ``A - A_w`` before normalising
@@ -283,21 +335,22 @@ class IPGAgent(OnPolicyMethods):
         )
         return minibatch_step(self, state, actor_loss, batch)
 
-    def _critic_step(self, state: IPGState, replay: Transition) -> tuple[IPGState, jax.Array]:
-        """One TD(0) step on the replay batch, then the polyak step of the target."""
-        params, critic_opt, loss, _ = gradient_step(
-            ipg_critic_loss,
-            self.critic_optimizer,
-            state.params,
-            state.critic_opt_state,
-            self.networks,
-            state.target_params,
-            replay,
-            self.config.gamma,
-        )
-        target = polyak_update(state.target_params, target_subset(params), self.config.target_keep)
+    def _critic_step(self, state: IPGState, replay: Transition) -> tuple[IPGState, Metrics]:
+        """One TD(0) step on the replay batch, then the polyak step of the target. With
+        ``target_keep=0`` the TD target takes the online params as they are at this step
+        (the original: no target network), which the actor steps since the last critic step
+        have changed."""
+        cfg = self.config
+        online = cfg.target_keep == 0.0
+        target = target_subset(state.params) if online else state.target_params
+        params, critic_opt, loss, aux = gradient_step(
+            ipg_critic_loss, self.critic_optimizer, state.params, state.critic_opt_state,
+            self.networks, jax.lax.stop_gradient(target), replay, cfg.gamma,
+            cfg.critic_broadcast,
+        )  # fmt: skip
+        target = polyak_update(state.target_params, target_subset(params), cfg.target_keep)
         state = state.replace(params=params, critic_opt_state=critic_opt, target_params=target)
-        return state, loss
+        return state, {"critic/loss": loss, "critic/q_gap": aux["q_gap"]}
 
 
 def make_ipg(

@@ -30,6 +30,10 @@ class IPGConfig(OnPolicyConfig):
     control_variate: bool = False  # learning signal A - A_w, off-policy weight 1 (original off)
     off_policy_scale: str = "correct"  # 'original' divides the weight by the replay batch
     dpg_through_critic_state: bool = False  # DPG also trains torso via Q's input (original)
+    # The original's critic loss broadcast [128] rewards against [128, 1] values: each Q is
+    # regressed on the batch-mean reward plus its own bootstrap (losses.value.
+    # broadcast_td_loss), so no transition's reward reaches its own Q.
+    critic_broadcast: bool = False
     replay_batch_size: int = 128  # replay transitions per epoch (original batch 128)
     replay_capacity: int = 20_000  # replay buffer size, used by the host loop (original)
     # Polyak keep-fraction of the target torso/actor/critic per critic step (one an epoch):
@@ -48,7 +52,7 @@ class IPGConfig(OnPolicyConfig):
             value = getattr(self, name)
             ok = is_real(value) and 0.0 <= value <= 1.0
             check_field("IPGConfig", name, value, ok, "a float in [0, 1]")
-        for name in ("control_variate", "dpg_through_critic_state"):
+        for name in ("control_variate", "dpg_through_critic_state", "critic_broadcast"):
             check_bool("IPGConfig", name, getattr(self, name))
         check_choice("IPGConfig", "off_policy_scale", self.off_policy_scale, OFF_POLICY_SCALES)
         for name in ("replay_batch_size", "replay_capacity"):
