@@ -174,3 +174,21 @@ def test_an_update_reports_the_diagnostics():
     )
     for name in ("actor/clip_term", "actor/dpg_term", "actor/dpg_grad_share", "critic/q_gap"):
         assert name in agent.metric_names and np.isfinite(metrics[name]), name
+
+
+def test_only_the_training_envs_mark_first_observations():
+    """The preset's missing /255 is the training loop's (validation scales every frame)."""
+    from jaxvis.envs.vector import make_env
+    from jaxvis.training.config import build_run_config
+    from jaxvis.training.loop import env_wrappers
+
+    config = build_run_config({"algo": "ppo", "env": "reach", "preset": "original"})
+    for training, mark in ((True, 255), (False, 0)):
+        env = make_env(config.env, None, env_wrappers(config, training))
+        obs, _ = env.reset(seed=0)
+        assert obs.shape[-1] == 4 and int(obs[..., -1].max()) == mark
+        obs, *_ = env.step(np.zeros(2, np.float32))
+        assert int(obs[..., -1].max()) == 0
+        env.close()
+    plain = build_run_config({"algo": "ppo", "env": "reach"})
+    assert make_env(plain.env, None, env_wrappers(plain, True)).reset(seed=0)[0].shape[-1] == 3

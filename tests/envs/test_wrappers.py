@@ -7,7 +7,14 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 
-from jaxvis.envs.wrappers import DropAlpha, FrameStack, ResizeObservation, area_resize
+from jaxvis.envs.wrappers import (
+    FIRST_MARK,
+    DropAlpha,
+    FrameStack,
+    MarkFirstObservation,
+    ResizeObservation,
+    area_resize,
+)
 
 
 def _column(values: list[int]) -> np.ndarray:
@@ -140,3 +147,27 @@ def test_wrappers_reject_non_image_spaces():
     rgb_env = DropAlpha(_ImageEnv())  # already 3 channels
     with pytest.raises(ValueError, match="4 channels"):
         DropAlpha(rgb_env)
+
+
+@pytest.mark.parametrize("active", [True, False])
+def test_the_first_observation_of_each_episode_is_marked(active):
+    env = MarkFirstObservation(_CounterEnv(length=2), active=active)
+    assert env.observation_space == spaces.Box(0, 255, (2, 3, 5), np.uint8)
+    first = FIRST_MARK if active else 0
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_array_equal(obs[..., :4], 0)  # the frame itself is unchanged
+    np.testing.assert_array_equal(obs[..., 4], first)
+    obs, *_ = env.step(0)
+    np.testing.assert_array_equal(obs[..., 4], 0)
+    np.testing.assert_array_equal(obs[..., :4], 1)
+    obs, _ = env.reset()  # the next episode's first observation is marked again
+    np.testing.assert_array_equal(obs[..., 4], first)
+
+
+def test_marked_frames_stack_with_their_marks():
+    env = FrameStack(MarkFirstObservation(_CounterEnv()), num_stack=3)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (3, 2, 3, 5)
+    assert [int(frame[0, 0, 4]) for frame in obs] == [FIRST_MARK] * 3  # padding repeats it
+    obs, *_ = env.step(0)
+    assert [int(frame[0, 0, 4]) for frame in obs] == [FIRST_MARK, FIRST_MARK, 0]

@@ -201,3 +201,25 @@ def test_conv_chunks_are_not_used_with_batch_norm(images):
     obs = images((6, 16, 16, 3))
     variables = net.init(jax.random.key(0), obs)
     assert _conv_count(net, variables, obs) == 3
+
+
+def test_a_marked_frame_enters_unscaled_and_the_mark_is_not_an_input(images):
+    """``first_mark``: the last channel is the mark of an episode's first observation
+    (``envs.wrappers.MarkFirstObservation``); marked frames are in [0, 255], the others
+    divided by 255, and an unmarked frame's features equal the plain network's."""
+    plain = FeatureNetwork(conv_filters=(4, 4), hidden=(8,))
+    marked = plain.clone(first_mark=True)
+    frames = jnp.asarray(images((2, 16, 16, 3)))
+    params = plain.init(jax.random.key(0), frames)
+    mark = np.zeros((2, 16, 16, 1), np.uint8)
+    mark[1] = 255
+    with_mark = jnp.concatenate([frames, jnp.asarray(mark)], axis=-1)
+    assert jax.tree.map(jnp.shape, marked.init(jax.random.key(0), with_mark)) == jax.tree.map(
+        jnp.shape, params
+    )
+    features = marked.apply(params, with_mark)
+    np.testing.assert_array_equal(features[0], plain.apply(params, frames)[0])
+    assert not np.allclose(features[1], plain.apply(params, frames)[1])
+    scaled = marked.apply(params, with_mark, method=FeatureNetwork._scaled)
+    np.testing.assert_array_equal(scaled[1], np.asarray(frames[1], np.float32))
+    np.testing.assert_allclose(scaled[0], np.asarray(frames[0], np.float32) / 255.0, rtol=1e-6)

@@ -253,6 +253,51 @@ def test_paper_table_preset():
         build_run_config({"preset": "papr"})
 
 
+ORIGINAL_ONPOLICY = {"likelihood": "clipped_action", "per_dimension_ratio": True,
+                     "time_limit_as_terminal": True}  # fmt: skip
+ORIGINAL_IPG = {**ORIGINAL_ONPOLICY, "off_policy_scale": "original", "target_keep": 0.0,
+                "dpg_through_critic_state": True, "baseline_broadcast": True,
+                "critic_broadcast": True}  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("algo", "her", "fields", "unscaled", "eval_mode"),
+    [
+        ("ppo", "none", ORIGINAL_ONPOLICY, True, "deterministic"),
+        ("ipg", "none", ORIGINAL_IPG, True, "sampled"),
+        ("ipg", "future", ORIGINAL_IPG, False, "deterministic"),
+        ("sac", "none", {"actor_trains_torso": True}, False, "sampled"),
+        ("sac", "final", {"actor_trains_torso": True}, False, "sampled"),
+    ],
+)
+def test_the_original_preset_selects_every_switch_of_the_authors_code(
+    algo, her, fields, unscaled, eval_mode
+):
+    config = build_run_config({"algo": algo, "her": her, "preset": "original"})
+    default = build_run_config({"algo": algo, "her": her})
+    assert {name: getattr(config.agent, name) for name in fields} == fields
+    assert {name: getattr(default.agent, name) for name in fields} != fields
+    assert config.agent.network.first_obs_unscaled is unscaled
+    assert config.agent.network.critic_sees_goal is (her == "none")
+    assert config.eval_mode == eval_mode
+    # The code's hyperparameters, as the default preset.
+    assert (config.agent.gamma, config.agent.learning_rate) == (0.993, 2e-4)
+
+
+def test_what_the_user_asks_for_beats_the_original_preset():
+    config = build_run_config({"algo": "ipg", "preset": "original", "eval_mode": "both",
+                               "set": ["agent.target_keep=0.95"]})  # fmt: skip
+    assert (config.eval_mode, config.agent.target_keep) == ("both", 0.95)
+    assert config.agent.critic_broadcast
+
+
+def test_the_unscaled_first_observation_needs_plain_images():
+    with pytest.raises(ValueError, match=r"first_obs_unscaled=True is not allowed with .*"
+                                         r"goal_conditioned=True"):  # fmt: skip
+        build_run_config({"algo": "ipg", "her": "future",
+                          "set": ["agent.network.first_obs_unscaled=true"]})  # fmt: skip
+
+
 def test_override_order_options_then_file_then_set(tmp_path):
     file = tmp_path / "over.yaml"
     file.write_text("seeds: 2\nseasons: 5\nagent:\n  network:\n    attention: luong\n")
