@@ -16,7 +16,7 @@ point of the given sweep files at 5 and 10 seeds, and of each file's grid:
     python benchmarks/calibrate.py run docs/runs/calibration              # > 2 h on 2 cores
     python benchmarks/calibrate.py run DIR --classes kuka-ipg reach-ipg   # some classes
     python benchmarks/calibrate.py run DIR --seeds 1      # the layout of seed_block 1 points
-    python benchmarks/calibrate.py costs docs/runs/calibration experiments/configs/*.yaml
+    python benchmarks/calibrate.py costs docs/runs/calibration jaxvis/sweeps/configs/*.yaml
 
 A point takes the class of its env, algorithm, HER goal kind (pixels or ``-F``), attention
 type, frame stack and LSTM; a point with no class of its own takes the nearest costlier one,
@@ -30,7 +30,6 @@ work on the cores inflates every figure.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import subprocess
@@ -44,8 +43,9 @@ from typing import NamedTuple
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from jaxvis.report.metrics import read_metrics  # noqa: E402
+from jaxvis.sweeps import load_sweep  # noqa: E402
 from jaxvis.training.config import RunConfig, config_to_dict, read_config  # noqa: E402
-from jaxvis.training.sweep import load_sweep  # noqa: E402
 
 KUKA_HER = ("--algo", "ipg", "--her", "future")
 # class -> run.py options. The cost classes of the shipped sweep files (docs/protocol.md §17).
@@ -131,8 +131,9 @@ def class_of(config: RunConfig) -> str:
 
 
 def read_rows(run_dir: Path) -> list[dict[str, float]]:
-    with open(run_dir / "metrics.csv", newline="") as f:
-        return [{k: float(v) for k, v in row.items() if v != ""} for row in csv.DictReader(f)]
+    """The rows of ``run_dir/metrics.csv`` as floats, each without its empty cells."""
+    _, rows = read_metrics(run_dir)
+    return [{k: float(v) for k, v in row.items() if v != ""} for row in rows]
 
 
 def measure(run_dir: Path) -> ClassCost:

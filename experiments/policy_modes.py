@@ -1,100 +1,12 @@
-"""How a trained PPO/IPG policy scores when it samples, as in training, against its clipped
-mean, as in validation, with what its Gaussian looks like on the states it visits.
+"""A trained PPO/IPG policy's two modes, sampled and deterministic.
 
-Training success counts the sampled policy's episodes, validation the deterministic one's
-(docs/protocol.md §3); where the two part, this says why: the mean's size ``|mu|``, the spread
-``sigma`` and how often a sample lands past the action bound and is clipped.
-
-    python experiments/policy_modes.py RUN_DIR_OR_POINT [--episodes 200] [--step N]
-
-For each seed of the run's checkpoint (the last, or ``--step``) it plays ``--episodes``
-episodes per mode on the run's env with the run's validation seeds, and prints one row per
-seed and mode.
+``python experiments/policy_modes.py ARGS`` is ``jaxvis eval ARGS`` (``--help`` lists the
+options), kept so that the commands of the README and the docs work in a checkout.
 """
 
-from __future__ import annotations
-
-import argparse
 import sys
-import types
-from pathlib import Path
 
-import jax
-import jax.numpy as jnp
-import numpy as np
-
-from jaxvis.envs.vector import make_vector_env
-from jaxvis.training.config import read_config
-from jaxvis.training.evaluation import evaluate
-from jaxvis.training.loop import EVAL_SEED_OFFSET, env_wrappers
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from visualize import UsageError, resolve_checkpoint, restore_seed_state  # noqa: E402
-
-ENVS = 10
-
-
-def gaussian_policy(agent, state, key: jax.Array, deterministic: bool, log: list):
-    """``obs [1, E, ...] -> actions [1, E, A]`` with a fresh key per call, noting per call the
-    mean ``|mu|``, the mean ``sigma`` and the fraction of sampled components past the bound."""
-    bound = agent.networks.config.action_bound
-
-    @jax.jit
-    def act(obs, key):
-        mean, log_std = agent.networks.actor(state.params, obs)
-        action, extras = agent.act(state, obs, key, deterministic=deterministic)
-        clipped = jnp.mean(jnp.abs(extras["raw_action"]) > bound)
-        return action, (jnp.mean(jnp.abs(mean)), jnp.mean(jnp.exp(log_std)), clipped)
-
-    keys = iter(jax.random.split(key, 100_000))
-
-    def policy(_, obs, _steps):  # a fresh key per call: this policy need not replay
-        action, stats = act(obs[0], next(keys))
-        log.append([float(x) for x in stats])
-        return action[None]
-
-    return policy
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("run", type=Path, help="run directory or <run>/checkpoints/<step>")
-    parser.add_argument("--episodes", type=int, default=200, help="episodes per seed and mode")
-    args = parser.parse_args(argv)
-    if args.episodes < 1:
-        parser.error(f"--episodes must be >= 1, got {args.episodes}")
-    try:
-        run_dir, step = resolve_checkpoint(args.run)
-        config = read_config(run_dir)
-        if config.algo not in ("ppo", "ipg"):
-            raise UsageError(f"{run_dir} is a {config.algo} run; allowed: ppo, ipg")
-        env = make_vector_env(config.env, 1, ENVS, workers=1, wrappers=env_wrappers(config))
-        spaces = types.SimpleNamespace(observation_space=env.single_observation_space,
-                                       action_space=env.single_action_space)  # fmt: skip
-        goals = config.her != "none"
-        print(f"{run_dir} ({config.algo}, her {config.her}, {config.env}), {args.episodes} "
-              f"episodes per seed and mode\n")  # fmt: skip
-        print("| seed | mode | success | mean abs(mu) | mean sigma | samples clipped |")
-        print("|---|---|---:|---:|---:|---:|")
-        for seed in range(config.seeds):
-            agent, state = restore_seed_state(config, run_dir, step, seed, spaces)
-            for mode in ("sampled", "deterministic"):
-                log: list[list[float]] = []
-                key = jax.random.key(1000 + seed)
-                policy = gaussian_policy(agent, state, key, mode == "deterministic", log)
-                val_seed = config.seed + EVAL_SEED_OFFSET
-                (score,), _ = evaluate(env, policy, None, 1, args.episodes, val_seed, goals,
-                                       ready_first=False)  # fmt: skip
-                mu, sigma, clipped = np.mean(log, axis=0)
-                clipped_cell = "-" if mode == "deterministic" else f"{clipped:.2f}"
-                print(f"| {config.seed + seed} | {mode} | {score:.3f} | {mu:.2f} | {sigma:.2f} | "
-                      f"{clipped_cell} |", flush=True)  # fmt: skip
-        env.close()
-    except UsageError as error:
-        print(f"policy_modes.py: error: {error}", file=sys.stderr)
-        return 2
-    return 0
-
+from jaxvis.commands import main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(["eval", *sys.argv[1:]]))

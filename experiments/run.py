@@ -1,17 +1,12 @@
-"""Train SAC, PPO or IPG (+HER, attention, stacking) on the jaxvis envs: the paper's protocol.
+"""Train SAC, PPO or IPG (+HER, attention, stacking) on the jaxvis envs.
 
-    python experiments/run.py --algo ipg --her future            # Kuka, 35 seasons, 1 seed
-    python experiments/run.py --algo ppo --env reach --seasons 5 --seeds 3
-    python experiments/run.py --resume runs/ipg-future-20261213-101500
-
-Run ``python experiments/run.py --help`` for every option.
+``python experiments/run.py ARGS`` is ``jaxvis train ARGS`` (``--help`` lists the
+options), kept so that the commands of the README and the docs work in a checkout.
 """
-
-from __future__ import annotations
 
 import sys
 
-from jaxvis.training.run import main
+from jaxvis.commands import main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(["train", *sys.argv[1:]]))

@@ -1,18 +1,14 @@
-"""``experiments/chance_levels.py`` prints the README's chance rows from the committed runs."""
+"""``jaxvis chance`` prints the README's chance rows from the committed runs."""
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import pytest
 
+from jaxvis.commands import chance as chance_levels
+
 ROOT = Path(__file__).resolve().parents[1]
-spec = importlib.util.spec_from_file_location(
-    "chance_levels", ROOT / "experiments" / "chance_levels.py"
-)
-chance_levels = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(chance_levels)
 
 
 def test_the_committed_chance_runs_give_the_readme_rows(capsys):

@@ -1,10 +1,9 @@
-"""experiments/plot.py on synthetic run directories (a hand-written metrics.csv beside a real
-config.json): pooling, figures, the results table, the claims table, and exit status 2 on bad
-input."""
+"""``jaxvis report`` (``jaxvis.report``) on synthetic run directories (a hand-written
+metrics.csv beside a real config.json): pooling, figures, the results table, the claims table,
+and exit status 2 on bad input."""
 
 from __future__ import annotations
 
-import importlib.util
 import itertools
 import re
 import subprocess
@@ -17,13 +16,12 @@ import pytest
 import scipy.stats
 
 from jaxvis import stats
-from jaxvis.training.config import build_run_config, write_config
+from jaxvis.commands import report
+from jaxvis.report import figures, runs, scores, tables
+from jaxvis.training.config import CHANCE_ALGOS, build_run_config, read_config, write_config
 
 ROOT = Path(__file__).resolve().parents[1]
-SCRIPT = ROOT / "experiments" / "plot.py"
-spec = importlib.util.spec_from_file_location("plot", SCRIPT)
-plot = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(plot)
+SCRIPT = ROOT / "experiments" / "plot.py"  # the checkout's wrapper of jaxvis report
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 HEADER = "seed,season,env_steps,episodes,season_score,mean_season_score,val_score"
@@ -58,18 +56,18 @@ def noisy(level: float, seeds: int, seasons: int = 3, seed: int = 0) -> np.ndarr
 
 
 def run_plot(args: list, capsys) -> tuple[int, str, str]:
-    code = plot.main([str(a) for a in args] + ["--reps", "200"])
+    code = report.main([str(a) for a in args] + ["--reps", "200"])
     captured = capsys.readouterr()
     return code, captured.out, captured.err
 
 
 def exit_2(args: list, capsys) -> str:
-    """``plot.main(args)``'s stderr, asserting that it exited with status 2."""
+    """``report.main(args)``'s stderr, asserting that it exited with status 2."""
     with pytest.raises(SystemExit) as exit_info:
-        plot.main([str(a) for a in args])
+        report.main([str(a) for a in args])
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
-    assert "plot.py: error:" in err
+    assert "jaxvis report: error:" in err
     return err
 
 
@@ -258,7 +256,9 @@ def test_metric_chooses_the_training_panel_and_chance_runs_are_lines(two_methods
 def test_a_chance_line_is_drawn_on_score_panels_only(two_methods, tmp_path, capsys, monkeypatch):
     chance = make_run(tmp_path / "random", noisy(0.1, 2), algo="random")
     drawn = []
-    monkeypatch.setattr(plot, "draw_chance", lambda _ax, _c, vertical=False: drawn.append(vertical))
+    monkeypatch.setattr(
+        figures, "draw_chance", lambda _ax, _lines, vertical=False: drawn.append(vertical)
+    )
     for metric in ("season_score", "episodes"):  # a score, then a count: no chance line there
         args = [*two_methods, "--chance", chance, "--metric", metric, "--out", tmp_path / metric]
         assert run_plot(args, capsys)[0] == 0
@@ -271,7 +271,7 @@ def test_a_random_run_is_a_chance_line_and_a_table_row(two_methods, tmp_path, ca
     assert run_plot([*two_methods, chance, "--out", tmp_path / "plots"], capsys)[0] == 0
     rows = table_rows((tmp_path / "plots" / "table.md").read_text())[1:]
     assert [row[0] for row in rows] == ["ipg", "ipg+luong-1", "random"]
-    assert plot.read_run(chance, plot.COLUMNS).config.algo in plot.CHANCE_ALGOS
+    assert runs.read_run(chance, report.COLUMNS).config.algo in CHANCE_ALGOS
 
 
 def test_chance_level_pools_every_episode_once_and_season_band_and_default_label():
@@ -281,25 +281,25 @@ def test_chance_level_pools_every_episode_once_and_season_band_and_default_label
         "mean_season_score": np.array([[0.5, 0.3, 0.3], [0.0, 0.0, 0.4]]),
         "val_score": np.array([[0.2, np.nan, 0.4], [0.4, 0.6, np.nan]]),
     }
-    method = plot.Method("random", types.SimpleNamespace(eval_episodes=5), [0, 1], curves)
+    method = runs.Method("random", types.SimpleNamespace(eval_episodes=5), [0, 1], curves)
     # training: 0.5 x 2 + 0.25 x 4 + 0.0 x 4 + 1.0 x 3 over 13 episodes (the seasons without
     # a finished episode weigh nothing); validation: (0.2 + 0.4 + 0.4 + 0.6) x 5 over 20
-    level, episodes = plot.chance_level(method)
+    level, episodes = scores.chance_level(method)
     assert episodes == 33 and level == pytest.approx((5.0 + 8.0) / 33)
-    mean, low, high = plot.season_band(curves["val_score"], reps=10)
+    mean, low, high = scores.season_band(curves["val_score"], reps=10)
     np.testing.assert_allclose(mean, [0.3, 0.6, 0.4])
     expected = stats.mean_interval([0.2, 0.4])
     np.testing.assert_allclose([low[0], high[0]], [expected.low, expected.high])
     assert np.isnan(low[1:]).all() and np.isnan(high[1:]).all()  # one seed: no band
-    for algo in plot.CHANCE_ALGOS:
-        assert plot.default_label(types.SimpleNamespace(algo=algo)) == algo
+    for algo in CHANCE_ALGOS:
+        assert runs.default_label(types.SimpleNamespace(algo=algo)) == algo
 
 
 def test_validation_bands_of_success_envs_are_binomial_at_the_pooled_episodes():
     val = np.array([[0.4, np.nan, 0.0], [0.6, np.nan, 0.1], [0.5, 0.3, np.nan]])
     config = types.SimpleNamespace(eval_episodes=10, env="jaxvis/ImageReach-v0")
-    method = plot.Method("ipg", config, [0, 1, 2], {"val_score": val})
-    mean, low, high = plot.binomial_band(method)
+    method = runs.Method("ipg", config, [0, 1, 2], {"val_score": val})
+    mean, low, high = scores.binomial_band(method)
     # Season 0: 15 successes in 30 episodes; season 1: 3 in 10 (one seed); season 2: 1 in 20.
     np.testing.assert_allclose(mean, [0.5, 0.3, 0.05])
     for season, (k, n) in enumerate(((15, 30), (3, 10), (1, 20))):
@@ -308,12 +308,14 @@ def test_validation_bands_of_success_envs_are_binomial_at_the_pooled_episodes():
             pytest.approx(wilson.low),
             pytest.approx(wilson.high),
         )
-    (_, train, plain), (column, title, binomial) = plot.curve_panels([method], "mean_season_score")
+    (_, train, plain), (column, title, binomial) = figures.curve_panels(
+        [method], "mean_season_score"
+    )
     assert column == "val_score" and binomial and not plain
     assert "binomial 95 % (Wilson) at the seeds' 30 episodes pooled" in title
     assert "10 deterministic episodes per seed" in title and "95 % CI across seeds" in train
     pendulum = method._replace(config=types.SimpleNamespace(eval_episodes=10, env="Pendulum-v1"))
-    (_, title, binomial) = plot.curve_panels([pendulum], "mean_season_score")[1]
+    (_, title, binomial) = figures.curve_panels([pendulum], "mean_season_score")[1]
     assert not binomial and title.endswith("band: 95 % CI across seeds")
 
 
@@ -321,15 +323,16 @@ def test_labels_name_the_threshold_scale_and_tell_blocks_apart_by_their_point(tm
     median = make_run(tmp_path / "f-median", noisy(0.2, 2), her="future-F",
                       set_values={"her_threshold_scale": "median"})  # fmt: skip
     assert (
-        plot.default_label(plot.read_run(median, plot.COLUMNS).config) == "ipg+her future-F median"
+        runs.default_label(runs.read_run(median, report.COLUMNS).config)
+        == "ipg+her future-F median"
     )
     blocks = []
     for point, rate in (("slow", 1e-4), ("fast", 1e-3)):
         block = tmp_path / point / "seeds-0-1"
         block.mkdir(parents=True)
         blocks.append(make_run(block, noisy(0.2, 2), set_values={"agent.learning_rate": rate}))
-    groups = plot.group_by_method([plot.read_run(b, plot.COLUMNS) for b in blocks])
-    assert sorted(plot.method_labels(groups)) == ["ipg (fast)", "ipg (slow)"]
+    groups = runs.group_by_method([runs.read_run(b, report.COLUMNS) for b in blocks])
+    assert sorted(runs.method_labels(groups)) == ["ipg (fast)", "ipg (slow)"]
 
 
 CLAIMS = """\
@@ -406,7 +409,7 @@ def test_claims_give_each_verdict(claims_runs, tmp_path, capsys):
 def seed_scores(run_dir: Path, metric: str) -> np.ndarray:
     """A run's per-seed scores on ``metric``, from its metrics.csv: the last season's
     cumulative, or the mean season score of the last 2 seasons."""
-    curves = plot.read_run(run_dir, plot.COLUMNS).curves
+    curves = runs.read_run(run_dir, report.COLUMNS).curves
     if metric == "train_cumulative":
         return curves["mean_season_score"][:, -1]
     return curves["season_score"][:, -2:].mean(axis=1)
@@ -443,7 +446,7 @@ def test_the_tost_the_seeds_for_the_gap_and_holm_match_scipy(claims_runs, tmp_pa
     order = sorted(raw, key=raw.get)
     adjusted = np.maximum.accumulate([min(1.0, (TESTS - i) * raw[k]) for i, k in enumerate(order)])
     for (claim, metric, test), p in zip(order, adjusted, strict=True):
-        assert rows[claim, metric][f"Holm p ({test})"] == plot.p_cell(p)
+        assert rows[claim, metric][f"Holm p ({test})"] == tables.p_cell(p)
     # The secondary is the mean season score of the last 2 seasons.
     x, y = seed_scores(ipg, "season_last2"), seed_scores(ppo, "season_last2")
     difference = numbers([rows["ipg beats ppo", "season_last2"]["better - worse [95 % CI]"]])[0]
@@ -490,7 +493,7 @@ def test_read_run_numbers_seeds_globally_and_fills_missing_cells_with_nan(two_me
     header = "seed,season,season_score,mean_season_score,val_score"
     rows = [header, "0,0,1,1,0.5", "1,0,0,0,0.25", "0,1,0,0.5,0.1", "0,1,1,1,0.75"]
     (tmp_path / "metrics.csv").write_text("\n".join(rows) + "\n")
-    run = plot.read_run(tmp_path, ("val_score", "mean_season_score"))
+    run = runs.read_run(tmp_path, ("val_score", "mean_season_score"))
     assert run.seeds == [5, 6]
     np.testing.assert_array_equal(run.curves["val_score"], [[0.5, 0.75], [0.25, np.nan]])
     np.testing.assert_array_equal(run.curves["mean_season_score"], [[1, 1], [0, np.nan]])
@@ -530,7 +533,7 @@ def test_a_broken_run_directory_exits_2(two_methods, tmp_path, capsys, broken):
 )
 def test_bad_options_exit_2(two_methods, tmp_path, capsys, extra, message):
     err = exit_2([*two_methods, "--out", tmp_path, *extra], capsys)
-    assert f"plot.py: error: {message}" in err
+    assert f"jaxvis report: error: {message}" in err
 
 
 def test_the_script_refuses_a_non_run_directory(tmp_path):
@@ -541,16 +544,16 @@ def test_the_script_refuses_a_non_run_directory(tmp_path):
         timeout=120,
     )
     assert result.returncode == 2
-    assert "plot.py: error:" in result.stderr and "no metrics.csv" in result.stderr
+    assert "jaxvis report: error:" in result.stderr and "no metrics.csv" in result.stderr
 
 
 def test_the_committed_kuka_results_are_run_directories():
-    """The README's reduced-protocol table is plot.py's output on these directories."""
+    """The README's reduced-protocol table is jaxvis report's output on these directories."""
     studies = ("kuka_algorithms", "kuka_her", "kuka_chance")
     dirs = sorted(d for s in studies for d in (ROOT / "docs" / "runs" / s).iterdir())
     assert len(dirs) == 8  # 5 + 2 methods and the random baseline (kuka_chance)
     for run_dir in dirs:
-        run = plot.read_run(run_dir, plot.COLUMNS)
+        run = runs.read_run(run_dir, report.COLUMNS)
         assert run.curves["val_score"].shape == (3, 3), run_dir
         assert run.seeds == [0, 1, 2] and run.config.env == "jaxvis/KukaDiverseObject-v0"
     for name in ("curves.png", "final.png", "table.md", "claims.md"):
@@ -563,8 +566,16 @@ def test_the_committed_kuka_headline_blocks_are_full_seed_blocks():
     points = sorted((ROOT / "docs" / "runs" / "kuka_headline").iterdir())
     assert points, "no headline point committed"
     for point in points:
-        (method,) = plot.load_methods([point], plot.COLUMNS, None, "headline")
+        (method,) = runs.load_methods([point], report.COLUMNS, None, "headline")
         blocks = sorted(point.glob("seeds-*"))
         assert method.seeds == [int(b.name.split("-")[1]) for b in blocks], point
         assert method.curves["val_score"].shape == (len(blocks), 20), point
         assert method.config.env == "jaxvis/KukaDiverseObject-v0"
+
+
+def test_every_committed_run_directory_config_loads():
+    """The moves of issue 38 keep docs/'s run directories readable."""
+    configs = sorted((ROOT / "docs").rglob("config.json"))
+    assert len(configs) >= 80
+    for path in configs:
+        read_config(path.parent)

@@ -1,19 +1,19 @@
-"""experiments/visualize.py on a tiny real attention run: maps.png, episodes.gif, bad input."""
+"""``jaxvis visualize`` and ``jaxvis eval`` on tiny real runs: maps.png, episodes.gif, both
+policy modes, bad input."""
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from jaxvis.commands import eval as policy_modes
+from jaxvis.commands import visualize
+
 REPO = Path(__file__).resolve().parents[1]
-SCRIPT = REPO / "experiments" / "visualize.py"
-spec = importlib.util.spec_from_file_location("visualize", SCRIPT)
-visualize = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(visualize)
+SCRIPT = REPO / "experiments" / "visualize.py"  # the checkout's wrapper of jaxvis visualize
 
 PNG_MAGIC, GIF_MAGIC = b"\x89PNG\r\n\x1a\n", (b"GIF87a", b"GIF89a")
 
@@ -50,7 +50,7 @@ def test_a_checkpoint_step_directory(run_dir, tmp_path, capsys):
 
 def test_bad_paths_and_seed_index_exit_2(run_dir, tmp_path, capsys):
     assert visualize.main([str(tmp_path)]) == 2
-    assert "visualize.py: error:" in capsys.readouterr().err
+    assert "jaxvis visualize: error:" in capsys.readouterr().err
     assert visualize.main([str(run_dir / "checkpoints" / "7")]) == 2
     assert "step=7" in capsys.readouterr().err
     assert visualize.main([str(run_dir), "--seed-index", "3"]) == 2
@@ -61,13 +61,7 @@ def test_frames_below_one_exit_2(run_dir, capsys):
     with pytest.raises(SystemExit) as exit_info:
         visualize.main([str(run_dir), "--frames", "0"])
     assert exit_info.value.code == 2
-    assert "visualize.py: error: --frames=0 is not allowed" in capsys.readouterr().err
-
-
-POLICY_MODES = REPO / "experiments" / "policy_modes.py"
-modes_spec = importlib.util.spec_from_file_location("policy_modes", POLICY_MODES)
-policy_modes = importlib.util.module_from_spec(modes_spec)
-modes_spec.loader.exec_module(policy_modes)
+    assert "jaxvis visualize: error: --frames=0 is not allowed" in capsys.readouterr().err
 
 
 def test_policy_modes_scores_each_seed_sampled_and_deterministic(tiny_runs, capsys):
@@ -85,4 +79,4 @@ def test_policy_modes_scores_each_seed_sampled_and_deterministic(tiny_runs, caps
 
 def test_policy_modes_refuses_what_it_cannot_read(tmp_path, capsys):
     assert policy_modes.main([str(tmp_path)]) == 2
-    assert "policy_modes.py: error:" in capsys.readouterr().err
+    assert "jaxvis eval: error:" in capsys.readouterr().err

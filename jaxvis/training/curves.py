@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import tempfile
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from jaxvis.report.metrics import read_curves
 from jaxvis.training.config import CONFIG_FILENAME
 
 CURVES_FILENAME = "curves.png"
@@ -40,7 +39,6 @@ def write_curves(run_dir: Path) -> Path | None:
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
-        from matplotlib.ticker import MaxNLocator
     except ImportError:
         return None
     run_dir = Path(run_dir)
@@ -56,51 +54,62 @@ def write_curves(run_dir: Path) -> Path | None:
     FigureCanvasAgg(figure)
     # One y scale for both panels, so the gap between training and validation reads directly.
     axes = figure.subplots(1, 2, sharey=True)
-    seasons = np.arange(scores["season_score"].shape[1])
-    steps = config.get("season_steps")
-    episodes = config.get("eval_episodes")
-    subtitles = {
-        "season_score": "training (episodes finished during the season)",
-        "val_score": "validation"
-        + (f" ({episodes} deterministic episodes per seed)" if episodes else ""),
-    }
     for ax, column in zip(axes, PANELS, strict=True):
-        curves = scores[column]
-        for index, seed in enumerate(seeds):
-            # Markers keep an isolated season (a one-season run, or one between two NaN
-            # gaps) visible; a line alone needs two neighbouring points.
-            ax.plot(
-                seasons,
-                curves[index],
-                color=f"C{index % 10}",
-                linewidth=0.9,
-                alpha=0.55,
-                marker="o",
-                markersize=2.5,
-                label=f"seed {seed}",
-            )
-        ax.plot(
-            seasons,
-            _nanmean_over_seeds(curves),
-            color="black",
-            linewidth=2.4,
-            marker="o",
-            markersize=4,
-            label=f"mean over {_count(len(seeds), 'seed')}",
-        )
-        ax.set_title(subtitles[column])
-        ax.set_xlabel(f"season ({steps} env steps per seed)" if steps else "season")
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.grid(alpha=0.3)
+        _draw_panel(ax, column, seeds, scores[column], config)
     axes[0].set_ylabel("score (success rate or return)")
     # Outside the panels, so no seed count makes it cover a curve.
     figure.legend(
         *axes[1].get_legend_handles_labels(), loc="outside right center", fontsize="small"
     )
     figure.suptitle(_title(config, len(seeds)))
-
     path = run_dir / CURVES_FILENAME
-    handle, temporary = tempfile.mkstemp(dir=run_dir, prefix=".curves-", suffix=".png")
+    _save_png(figure, path)
+    return path
+
+
+def _draw_panel(ax, column: str, seeds: list[int], curves: np.ndarray, config: dict) -> None:
+    """One panel: a thin line per seed of ``curves`` ``[seeds, seasons]`` and their mean."""
+    from matplotlib.ticker import MaxNLocator
+
+    seasons = np.arange(curves.shape[1])
+    for index, seed in enumerate(seeds):
+        # Markers keep an isolated season (a one-season run, or one between two NaN
+        # gaps) visible; a line alone needs two neighbouring points.
+        ax.plot(
+            seasons,
+            curves[index],
+            color=f"C{index % 10}",
+            linewidth=0.9,
+            alpha=0.55,
+            marker="o",
+            markersize=2.5,
+            label=f"seed {seed}",
+        )
+    ax.plot(
+        seasons,
+        _nanmean_over_seeds(curves),
+        color="black",
+        linewidth=2.4,
+        marker="o",
+        markersize=4,
+        label=f"mean over {_count(len(seeds), 'seed')}",
+    )
+    steps = config.get("season_steps")
+    ax.set_title(_subtitle(column, config.get("eval_episodes")))
+    ax.set_xlabel(f"season ({steps} env steps per seed)" if steps else "season")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.grid(alpha=0.3)
+
+
+def _subtitle(column: str, episodes: int | None) -> str:
+    if column == "season_score":
+        return "training (episodes finished during the season)"
+    return "validation" + (f" ({episodes} deterministic episodes per seed)" if episodes else "")
+
+
+def _save_png(figure, path: Path) -> None:
+    """Writes ``figure`` to a temporary file beside ``path`` and renames it over ``path``."""
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=".curves-", suffix=".png")
     try:
         with os.fdopen(handle, "wb") as file:
             figure.savefig(file, format="png")
@@ -108,33 +117,6 @@ def write_curves(run_dir: Path) -> Path | None:
     except BaseException:
         os.unlink(temporary)
         raise
-    return path
-
-
-def read_curves(run_dir: Path, columns: Sequence[str]) -> tuple[list[int], dict[str, np.ndarray]]:
-    """Sorted seeds and ``{column: [seeds, seasons]}`` of ``run_dir/metrics.csv``.
-
-    A (seed, season) cell missing from the file (a seed that stopped early) is NaN, so it
-    ends in a gap, and a repeated row (a resumed season) keeps its last value.
-
-    Raises:
-        ValueError: the file has no rows or lacks one of ``seed``, ``season`` and ``columns``.
-    """
-    path = Path(run_dir) / "metrics.csv"
-    with open(path, newline="") as handle:
-        reader = csv.DictReader(handle)
-        rows = list(reader)
-    missing = sorted({"seed", "season", *columns} - set(reader.fieldnames or ()))
-    if missing or not rows:
-        raise ValueError(f"{str(path)!r} has no rows or lacks the columns {missing}")
-    seeds = sorted({int(row["seed"]) for row in rows})
-    seasons = 1 + max(int(row["season"]) for row in rows)
-    curves = {column: np.full((len(seeds), seasons), np.nan) for column in columns}
-    for row in rows:
-        seed, season = seeds.index(int(row["seed"])), int(row["season"])
-        for column in columns:
-            curves[column][seed, season] = float(row[column])
-    return seeds, curves
 
 
 def _nanmean_over_seeds(curves: np.ndarray) -> np.ndarray:

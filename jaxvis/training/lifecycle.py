@@ -303,11 +303,13 @@ def hard_stop_words(hard_stop: HardStop | None, reason: BaseException, locked: b
 
 
 def saved_words(season: int) -> str:
+    """What a stop after ``season`` finished seasons left saved, in words."""
     return f"season {season} is saved" if season else "no season had finished"
 
 
 def resume_words(run_dir: Path) -> str:
-    return f"continue with: python experiments/run.py --resume {run_dir}"
+    """The command that continues the run in ``run_dir``."""
+    return f"continue with: jaxvis train --resume {run_dir}"
 
 
 def stop_message(signum: int, season: int, run_dir: Path) -> str:
@@ -329,6 +331,7 @@ def failure_message(error: BaseException, season: int, run_dir: Path) -> str:
 
 
 def describe_stop(reason: BaseException) -> str:
+    """One line saying why the run stopped: a signal, or the error of ``reason``."""
     if isinstance(reason, Interrupted):
         return f"stopped by signal {reason.args[0]}"
     return f"run.py: error: {reason}"

@@ -27,7 +27,7 @@ from tiny_runs import (
     wait_until_idle,
 )
 
-from jaxvis.training.lifecycle import STOP_LIMIT_S, WriteFailed
+from jaxvis.training.lifecycle import STOP_LIMIT_S, WriteFailed, failure_message, stop_message
 
 HERE = Path(__file__).resolve().parent
 STOP_WITHIN_S = 10.0  # the issue's promise for a stop in any phase
@@ -257,3 +257,10 @@ def test_a_write_error_is_named_by_its_errno_wherever_the_library_wrapped_it():
     except RuntimeError as wrapped:
         assert WriteFailed("y", wrapped).reason == "EROFS (Read-only file system)"
     assert WriteFailed("z", KeyError("k")).reason == "KeyError: 'k'"
+
+
+def test_the_stop_messages_name_the_installed_command():
+    """A user with only the wheel has ``jaxvis train``, not the checkout's experiments/run.py."""
+    run_dir = Path("runs/x")
+    for message in (stop_message(15, 2, run_dir), failure_message(OSError("disk"), 2, run_dir)):
+        assert message.endswith("continue with: jaxvis train --resume runs/x"), message

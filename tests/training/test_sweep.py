@@ -1,5 +1,6 @@
-"""Sweeps: the shipped configs expand, a grid expands as documented, and a tiny real sweep on
-ImageReach runs locally and on a local Ray, resumes unfinished points and skips finished ones."""
+"""Sweeps (``jaxvis.sweeps``, ``jaxvis sweep``): the shipped configs expand, a grid expands as
+documented, and a tiny real sweep on ImageReach runs locally and on a local Ray, resumes
+unfinished points and skips finished ones."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import csv
 import importlib.util
 import json
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -17,25 +19,18 @@ from pathlib import Path
 import pytest
 import yaml
 
-import jaxvis.training.sweep as sweep_module
 from jaxvis.checkpoint import MANIFEST
+from jaxvis.commands import sweep as sweep_command
+from jaxvis.sweeps import runners
+from jaxvis.sweeps.driver import block_commands, block_outcome, run_sweep
+from jaxvis.sweeps.process import CLAIMS_FILENAME, run_point
+from jaxvis.sweeps.spec import expand, load_sweep, shipped_sweeps, sweep_path
+from jaxvis.sweeps.store import SweepBook, block_name, block_status, method_dir, plan
 from jaxvis.training.config import CHANCE_ALGOS, method_key, read_config, write_config
-from jaxvis.training.sweep import (
-    CLAIMS_FILENAME,
-    SweepBook,
-    block_name,
-    block_outcome,
-    block_status,
-    expand,
-    load_sweep,
-    method_dir,
-    plan,
-    run_point,
-)
 
 ROOT = Path(__file__).resolve().parents[2]
-CONFIGS = sorted((ROOT / "experiments" / "configs").glob("*.yaml"))
-SWEEP_SCRIPT = ROOT / "experiments" / "sweep.py"
+CONFIGS = sorted(shipped_sweeps().values())
+SWEEP_COMMAND = [sys.executable, "-m", "jaxvis", "sweep"]
 TINY_SET = {
     "agent.num_epochs": 1,
     "agent.num_minibatches": 2,
@@ -61,8 +56,9 @@ TINY = {
 
 
 def test_every_shipped_config_loads_and_expands():
-    # The paper's 5, the chance levels, the probe mechanism study and the Kuka headline.
-    assert len(CONFIGS) == 8
+    # The paper's 5, the chance levels, the probe mechanism study, the Kuka headline and its
+    # faithful pair.
+    assert len(CONFIGS) == 9
     for path in CONFIGS:
         sweep = load_sweep(path)
         assert sweep.points, path
@@ -128,7 +124,7 @@ def test_the_studies_run_what_they_say():
 
 
 def test_the_paper_files_list_26_distinct_configurations_in_32_points():
-    studies = ("chance", "probe_mechanism", "kuka_headline")
+    studies = ("chance", "probe_mechanism", "kuka_headline", "faithful_kuka")
     paper = [path for path in CONFIGS if path.stem not in studies]
     keys = [method_key(p.config) for path in paper for p in load_sweep(path).points]
     assert (len(keys), len(set(keys))) == (32, 26)  # the store runs each of the 26 once
@@ -137,7 +133,7 @@ def test_the_paper_files_list_26_distinct_configurations_in_32_points():
 def test_set_seed_runs_one_block_that_pools_with_the_full_sweeps(tmp_path):
     """``--set seed=K --seeds 1`` (README, "A study in time-boxed chunks") names exactly the
     block ``seeds-K-K`` of the full sweep: the same config and the same store directory."""
-    path = ROOT / "experiments" / "configs" / "kuka_headline.yaml"
+    path = "kuka_headline"
     full = {p.name: p for p in load_sweep(path).points}
     store = tmp_path / "store"
     for point in load_sweep(path, {"seeds": 1, "set": {"seed": 3}}).points:
@@ -206,8 +202,8 @@ def test_plan_writes_the_config_and_resumes_every_block_in_the_store(tmp_path):
     assert (first.seed, first.seeds, first.agent.network.frame_stack) == (0, 2, 3)
     assert first.agent.network.conv_filters == (4, 4, 4) and first.agent.network.use_lstm
     assert (read_config(tasks[1].run_dir).seed, read_config(tasks[1].run_dir).seeds) == (2, 1)
-    assert tasks[0].argv[:3] == (sys.executable, "-m", "jaxvis.training.run")
-    assert tasks[0].argv[3:] == ("--resume", str(tasks[0].run_dir), "--seasons", "35")
+    assert tasks[0].argv[:4] == (sys.executable, "-m", "jaxvis", "train")
+    assert tasks[0].argv[4:] == ("--resume", str(tasks[0].run_dir), "--seasons", "35")
     assert tasks[0].cpus == 3  # 2 seeds x 1 env, plus the learner
 
 
@@ -246,23 +242,23 @@ class FakeRuns:
 
 def test_identical_points_across_sweep_files_run_once_and_history_grows(tmp_path, monkeypatch):
     fake = FakeRuns()
-    monkeypatch.setattr(sweep_module, "run_point", fake)
+    monkeypatch.setattr(runners, "run_point", fake)
     first = expand({**TINY, "name": "a"}, "a.yaml")
     # Another file: the same PPO config under another name (and other workers, which do
     # not make another method), plus a duplicate of it inside the file.
     other = {"name": "b", "base": {**TINY["base"], "workers": 2}, "points": [
         {"name": "ppo-again", "algo": "ppo"}, {"name": "ppo-twice", "algo": "ppo"}]}  # fmt: skip
     second = expand(other, "b.yaml")
-    assert sweep_module.run_sweep(first, tmp_path / "a") == 0
+    assert run_sweep(first, tmp_path / "a") == 0
     assert fake.started == ["ppo/seeds-0-0", "ipg/seeds-0-0"]
-    assert sweep_module.run_sweep(second, tmp_path / "b") == 0
+    assert run_sweep(second, tmp_path / "b") == 0
     assert len(fake.started) == 2  # both of b's points were a's ppo, finished
     assert (tmp_path / "b" / "ppo-again").resolve() == (tmp_path / "a" / "ppo").resolve()
     assert (tmp_path / "b" / "ppo-twice").resolve() == (tmp_path / "a" / "ppo").resolve()
     assert statuses(tmp_path / "b") == {"ppo-again": "finished", "ppo-twice": "finished"}
     # A longer protocol extends the finished blocks; sweep.json keeps both attempts.
     longer = expand({**TINY, "name": "a"}, "a.yaml", {"seasons": 3})
-    assert sweep_module.run_sweep(longer, tmp_path / "a") == 0
+    assert run_sweep(longer, tmp_path / "a") == 0
     attempts = json.loads((tmp_path / "a" / "sweep.json").read_text())["blocks"]
     assert [a["exit_code"] for a in attempts["ppo/seeds-0-0"]["attempts"]] == [0, 0]
     assert fake.calls[-1]["argv"][-2:] == ("--seasons", "3")
@@ -270,13 +266,13 @@ def test_identical_points_across_sweep_files_run_once_and_history_grows(tmp_path
 
 def test_the_deadline_stops_the_sweep_with_exit_75_before_the_next_block(tmp_path, monkeypatch):
     fake = FakeRuns(code=75)  # the first block stops at its deadline
-    monkeypatch.setattr(sweep_module, "run_point", fake)
-    assert sweep_module.run_sweep(expand(TINY, "t.yaml"), tmp_path, max_hours=0.5) == 75
+    monkeypatch.setattr(runners, "run_point", fake)
+    assert run_sweep(expand(TINY, "t.yaml"), tmp_path, max_hours=0.5) == 75
     assert fake.started == ["ppo/seeds-0-0"]
     assert 0 < fake.calls[0]["deadline"] - time.time() <= 1800
     assert statuses(tmp_path) == {"ppo": "out of time", "ipg": "pending"}
     fake.code = 0
-    assert sweep_module.run_sweep(expand(TINY, "t.yaml"), tmp_path, max_hours=1e-9) == 75
+    assert run_sweep(expand(TINY, "t.yaml"), tmp_path, max_hours=1e-9) == 75
     assert len(fake.started) == 1  # the deadline had passed: nothing started
 
 
@@ -313,7 +309,7 @@ def test_a_run_killed_without_a_word_is_recorded_as_killed_by_its_signal(tmp_pat
 
 def sweep(config: Path, out: Path, *extra: str, timeout: float = 600):
     return subprocess.run(
-        [sys.executable, str(SWEEP_SCRIPT), str(config), "--out", str(out), *extra],
+        [*SWEEP_COMMAND, str(config), "--out", str(out), *extra],
         capture_output=True,
         text=True,
         timeout=timeout,
@@ -379,7 +375,7 @@ def test_a_signal_stops_the_sweep_after_the_run_saves_and_a_rerun_finishes_it(tm
     config.write_text(yaml.safe_dump(tiny))
     out = tmp_path / "sweep"
     run_dir = out / "ppo" / "seeds-0-0"
-    command = [sys.executable, str(SWEEP_SCRIPT), str(config), "--out", str(out)]
+    command = [*SWEEP_COMMAND, str(config), "--out", str(out)]
     signum = signal.SIGINT if ray else signal.SIGTERM
     process, output = interrupt_after_first_season(
         command + (["--ray", "local"] if ray else []), run_dir, signum
@@ -400,21 +396,17 @@ def test_a_signal_stops_the_sweep_after_the_run_saves_and_a_rerun_finishes_it(tm
 def test_a_signal_in_a_runs_last_season_still_stops_the_sweep(tmp_path, monkeypatch):
     """The run finishes its last season and exits 0; the sweep must not start the next point."""
     fake = FakeRuns(signum=signal.SIGTERM)
-    monkeypatch.setattr(sweep_module, "run_point", fake)
-    code = sweep_module.run_sweep(expand(TINY, "tiny.yaml"), tmp_path / "out")
+    monkeypatch.setattr(runners, "run_point", fake)
+    code = run_sweep(expand(TINY, "tiny.yaml"), tmp_path / "out")
     assert code == 128 + signal.SIGTERM
     assert fake.started == ["ppo/seeds-0-0"]
     assert statuses(tmp_path / "out") == {"ppo": "finished", "ipg": "pending"}
 
 
 def test_cli_errors_give_exit_2(tmp_path, capsys):
-    spec = importlib.util.spec_from_file_location("sweep_script", SWEEP_SCRIPT)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-
-    def error_of(*argv) -> str:  # in-process: the script's main, as its __main__ calls it
+    def error_of(*argv) -> str:  # in-process: the command's main, as jaxvis calls it
         try:
-            code = script.main([str(a) for a in argv])
+            code = sweep_command.main([str(a) for a in argv])
         except SystemExit as exit_info:  # argparse's own errors
             code = exit_info.code
         assert code == 2
@@ -431,3 +423,47 @@ def test_cli_errors_give_exit_2(tmp_path, capsys):
     assert "seed_block=0" in error_of(good, *out, "--seed-block", "0")
     assert "--max-hours -1.0" in error_of(good, *out, "--max-hours", "-1")
     assert "invalid int value" in error_of(good, *out, "--seeds", "x")
+
+
+def test_a_shipped_sweep_is_named_by_its_stem_or_its_checkout_path(tmp_path, monkeypatch):
+    shipped = shipped_sweeps()["kuka_headline"]
+    assert shipped.parent.parts[-3:] == ("jaxvis", "sweeps", "configs")
+    monkeypatch.chdir(tmp_path)  # no checkout here: the names still resolve to the package
+    for name in ("kuka_headline", "kuka_headline.yaml", "experiments/configs/kuka_headline.yaml"):
+        assert sweep_path(name) == shipped
+    assert (ROOT / "experiments" / "configs" / "kuka_headline.yaml").resolve() == shipped
+    with pytest.raises(
+        ValueError, match="no shipped sweep has that name; shipped: .*kuka_headline"
+    ):
+        sweep_path("kuka_headlines")
+
+
+def test_print_commands_gives_one_resumable_command_per_unfinished_block(tmp_path, capsys):
+    out, store = tmp_path / "sweep", tmp_path / "store"
+    data = {**TINY, "base": {**TINY["base"], "seeds": 3, "seed_block": 2}}
+    sweep = expand(data, "tiny.yaml")
+    commands = block_commands(sweep, out, store, max_hours=1.5)
+    assert len(commands) == 4  # 2 points x blocks seeds-0-1, seeds-2-2
+    argv, redirect = commands[0].split(" >> ")
+    words = shlex.split(argv)
+    run_dir = Path(words[words.index("--resume") + 1])
+    assert words[:4] == [sys.executable, "-m", "jaxvis", "train"] and run_dir.is_absolute()
+    assert words[-4:] == ["--seasons", "1", "--max-hours", "1.5"]
+    assert read_config(run_dir).seeds == 2  # planned: the run gets the config the sweep built
+    assert redirect == f"{run_dir.parent / 'seeds-0-1.log'} 2>&1"
+    sealed = run_dir / "checkpoints" / "1" / MANIFEST  # that block finishes ...
+    sealed.parent.mkdir(parents=True)
+    sealed.write_text("{}")
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump(data))
+    argv = [str(config), "--out", str(out), "--store", str(store), "--print-commands"]
+    assert sweep_command.main(argv) == 0
+    printed = capsys.readouterr().out.splitlines()  # ... and is no longer printed
+    assert printed == [c.replace(" --max-hours 1.5", "") for c in commands[1:]]
+
+
+def test_the_old_module_still_exports_the_sweep_api():
+    from jaxvis.training import sweep as old
+
+    assert old.run_sweep is run_sweep and old.load_sweep is load_sweep
+    assert old.run_point is run_point and old.SweepBook is SweepBook
