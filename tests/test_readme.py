@@ -1,4 +1,5 @@
-"""Every Python snippet in the README runs as written."""
+"""Every Python snippet in the README runs as written (the docs pages' snippets:
+``tests/test_docs_snippets.py``)."""
 
 import re
 import subprocess
@@ -12,7 +13,18 @@ SNIPPETS = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
 
 
 def test_readme_has_snippets():
-    assert len(SNIPPETS) >= 3
+    assert len(SNIPPETS) >= 1
+
+
+def test_readme_is_a_front_door():
+    """At most 200 lines, and the two set-up commands come first, as ``.ci/run`` runs them."""
+    text = README.read_text()
+    assert len(text.splitlines()) <= 200
+    commands = re.findall(r"^    (pip install .*)$", text, flags=re.M)
+    assert commands[:2] == [
+        "pip install -e . && python experiments/run.py --algo ipg --her future",
+        "pip install -e '.[dev]' && pytest",
+    ], commands
 
 
 @pytest.mark.parametrize("index", range(len(SNIPPETS)))

@@ -33,6 +33,7 @@ def row(run_dir: Path) -> str | None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``jaxvis chance RUN_DIR...``: prints the chance-level table; the exit status."""
     parser = argparse.ArgumentParser(prog=PROG, description="The chance-level table of runs.")
     parser.add_argument("root", type=Path, help="a directory holding run directories")
     args = parser.parse_args(argv)

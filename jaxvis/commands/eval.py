@@ -58,6 +58,7 @@ def gaussian_policy(agent, state, key: jax.Array, deterministic: bool, log: list
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``jaxvis eval RUN_DIR``: both policy modes on a checkpoint; the exit status."""
     parser = argparse.ArgumentParser(prog=PROG, description=DESCRIPTION)
     parser.add_argument("run", type=Path, help="run directory or <run>/checkpoints/<step>")
     parser.add_argument("--episodes", type=int, default=200, help="episodes per seed and mode")

@@ -81,6 +81,7 @@ COLUMNS = (CUMULATIVE, VALIDATION, SEASON, EPISODES)  # read from every run, bes
 
 
 def make_parser() -> argparse.ArgumentParser:
+    """The ``jaxvis report`` argument parser."""
     parser = argparse.ArgumentParser(prog=PROG, description=DESCRIPTION)
     parser.add_argument(
         "runs", nargs="+", type=Path, help="run directories, or sweep points (their seed blocks)"
@@ -124,6 +125,7 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, list[Method], list[Method]]:
+    """The options, the methods to report and the chance methods (exit 2 on bad input)."""
     """Parsed options, the methods and the ``--chance`` methods; bad input exits 2."""
     parser = make_parser()
     args = parser.parse_args(argv)
@@ -147,12 +149,14 @@ def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, list[Method]
 
 
 def write_and_print(path: Path, lines: list[str]) -> None:
+    """Writes ``lines`` to ``path`` and prints them."""
     text = "\n".join(lines) + "\n"
     path.write_text(text)
     print(text)
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``jaxvis report RUN_DIR...``: tables, claims and figures; the exit status."""
     args, methods, chance = parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     val_metric = f"val_last{args.last}"

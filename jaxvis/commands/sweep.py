@@ -54,6 +54,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def make_parser() -> argparse.ArgumentParser:
+    """The ``jaxvis sweep`` argument parser."""
     parser = _Parser(
         prog=PROG,
         description=__doc__.splitlines()[0],
@@ -121,6 +122,7 @@ def list_points(sweep: Sweep, store: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``jaxvis sweep FILE``: runs, lists or prints the file's seed blocks; the exit status."""
     args = make_parser().parse_args(argv)
     try:
         sweep = chosen_sweep(args)

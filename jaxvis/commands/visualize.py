@@ -167,6 +167,7 @@ def draw_maps(frames: list[np.ndarray], maps: list[list[np.ndarray]], titles, ou
 
 
 def write_gif(frames: list[np.ndarray], fps: float, out: Path) -> None:
+    """Writes ``frames`` (uint8 ``[H, W, 3]`` each) as a looping GIF at ``fps``."""
     from PIL import Image
 
     images = [Image.fromarray(np.asarray(f, np.uint8)) for f in frames]
@@ -197,6 +198,7 @@ def _render_modes(env_id: str) -> list[str]:
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    """The ``jaxvis visualize`` options (exit 2 on bad input)."""
     parser = argparse.ArgumentParser(prog=PROG, description=DESCRIPTION)
     parser.add_argument("checkpoint", type=Path, help="run dir or <run>/checkpoints/<step>")
     parser.add_argument("--seed-index", type=int, default=0, help="which seed's agent (0-based)")
@@ -251,6 +253,7 @@ def write_outputs(args, run_dir: Path, config: RunConfig, agent, state, played, 
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``jaxvis visualize RUN_DIR``: attention and Grad-CAM maps; the exit status."""
     args = parse_args(argv)
     try:
         paths = visualize(args)

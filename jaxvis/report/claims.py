@@ -111,6 +111,7 @@ def matching(methods: list[Method], env: str, labels: tuple[str, ...]) -> list[M
 
 
 def claim_sides(claim: Claim, methods: list[Method]) -> tuple[list[Method], list[Method]]:
+    """The methods that match the claim's better and worse labels on its env."""
     return matching(methods, claim.env, claim.better), matching(methods, claim.env, claim.worse)
 
 

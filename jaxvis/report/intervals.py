@@ -92,6 +92,7 @@ def _nonempty(name: str, values: np.ndarray | list | float, ndim: int | None = N
 
 
 def check_probability(name: str, value: float) -> None:
+    """Raises ValueError naming ``name`` unless ``value`` is a real number in (0, 1)."""
     if isinstance(value, bool) or not isinstance(value, float | int | np.number):
         raise ValueError(f"{name}={value!r} is not allowed; allowed: a float in (0, 1)")
     if not 0.0 < value < 1.0:  # also False for NaN

@@ -72,15 +72,18 @@ def caption(methods: list[Method], summaries: list[Summary]) -> str:
 
 
 def interval_cell(summary: Summary) -> str:
+    """A summary's interval as ``[low, high]`` to 3 decimals, ``n/a`` for nan."""
     low, high, _ = summary.interval
     return "n/a" if np.isnan(low) else f"[{low:.3f}, {high:.3f}]"
 
 
 def mean_cell(summary: Summary) -> str:
+    """A summary's mean to 3 decimals, ``n/a`` for nan."""
     return "n/a" if np.isnan(summary.mean) else f"{summary.mean:.3f}"
 
 
 def reported_cell(reported: Reported | None) -> str:
+    """The paper's reported figure and its season, empty when there is none."""
     return "" if reported is None else f"{reported.value:.2f} (season {reported.season})"
 
 
@@ -158,6 +161,7 @@ def seeds_table(methods: list[Method], diagnostics: tuple[str, ...], last: int) 
 
 
 def difference_cell(comparison: Comparison) -> str:
+    """A difference with its interval, signed to 3 decimals."""
     low, high, _ = comparison.interval
     return f"{comparison.difference:+.3f} [{low:+.3f}, {high:+.3f}]"
 
