@@ -56,9 +56,9 @@ TINY = {
 
 
 def test_every_shipped_config_loads_and_expands():
-    # The paper's 5, the chance levels, the probe mechanism study, the Kuka headline and its
-    # faithful pair.
-    assert len(CONFIGS) == 9
+    # The paper's 5, the chance levels, the probe mechanism study, the Kuka headline and the
+    # second round (the faithful pair, SAC on Kuka, the Racecar pair).
+    assert len(CONFIGS) == 11
     for path in CONFIGS:
         sweep = load_sweep(path)
         assert sweep.points, path
@@ -123,8 +123,28 @@ def test_the_studies_run_what_they_say():
     assert shape == {(5, 4, 20, 1024, 10)}
 
 
+SECOND_ROUND = ("faithful_kuka", "kuka_sac", "racecar_pair")
+
+
+def test_the_second_round_has_the_headline_s_layout():
+    by_file = {path.stem: load_sweep(path) for path in CONFIGS}
+    configs = {name: [p.config for p in by_file[name].points] for name in SECOND_ROUND}
+    assert [(c.algo, c.env) for c in configs["racecar_pair"]] == [
+        ("ppo", "jaxvis/RacecarZED40-v0"), ("ipg", "jaxvis/RacecarZED40-v0")]  # fmt: skip
+    assert [c.algo for c in configs["kuka_sac"]] == ["sac"]
+    faithful = configs["faithful_kuka"]
+    assert [c.algo for c in faithful] == ["ppo", "ipg"]
+    assert all(c.agent.likelihood == "clipped_action" for c in faithful)
+    assert faithful[1].agent.critic_broadcast and faithful[1].eval_mode == "sampled"
+    for name, seasons in (("faithful_kuka", 20), ("kuka_sac", 20), ("racecar_pair", 25)):
+        shape = {(c.seeds, c.envs_per_seed, c.seasons, c.season_steps, c.eval_episodes)
+                 for c in configs[name]}  # fmt: skip
+        assert shape == {(5, 4, seasons, 1024, 10)}, name
+        assert {p.options["seed_block"] for p in by_file[name].points} == {1}, name
+
+
 def test_the_paper_files_list_26_distinct_configurations_in_32_points():
-    studies = ("chance", "probe_mechanism", "kuka_headline", "faithful_kuka")
+    studies = ("chance", "probe_mechanism", "kuka_headline", *SECOND_ROUND)
     paper = [path for path in CONFIGS if path.stem not in studies]
     keys = [method_key(p.config) for path in paper for p in load_sweep(path).points]
     assert (len(keys), len(set(keys))) == (32, 26)  # the store runs each of the 26 once
