@@ -2,11 +2,12 @@
 
 ``import jaxvis`` registers the gymnasium ids and stays light (no JAX import), because every
 env worker process imports it; the JAX subpackages load on first use
-(``jaxvis.networks``, ``jaxvis.losses``, ``jaxvis.replay``).
+(``jaxvis.networks``, ``jaxvis.losses``, ``jaxvis.replay``), and so do
+``jaxvis.load_policy`` and ``jaxvis.export_policy`` (``jaxvis.policy``).
 """
 
 import importlib
-from types import ModuleType
+from typing import Any
 
 from jaxvis import envs
 
@@ -15,11 +16,15 @@ from jaxvis import envs
 __version__ = "0.1.0"
 
 _LAZY_SUBPACKAGES = ("agents", "losses", "networks", "replay", "training")
+# Public functions whose modules import JAX: name -> module, imported on first use.
+_LAZY_NAMES = {"load_policy": "jaxvis.policy", "export_policy": "jaxvis.policy"}
 
-__all__ = ["envs", "__version__", *_LAZY_SUBPACKAGES]
+__all__ = ["envs", "__version__", *_LAZY_SUBPACKAGES, *_LAZY_NAMES]
 
 
-def __getattr__(name: str) -> ModuleType:
+def __getattr__(name: str) -> Any:
     if name in _LAZY_SUBPACKAGES:
         return importlib.import_module(f"jaxvis.{name}")
+    if name in _LAZY_NAMES:
+        return getattr(importlib.import_module(_LAZY_NAMES[name]), name)
     raise AttributeError(f"module 'jaxvis' has no attribute {name!r}")

@@ -50,7 +50,9 @@ class ImageReachEnv(gym.Env):
     ``"is_success"``.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    # render_view: the rgb_array view is the observation upscaled (jaxvis.recording shows
+    # it alone rather than beside the same picture).
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10, "render_view": "observation"}
 
     def __init__(
         self,

@@ -43,8 +43,10 @@ GRASP_TRIGGER_HEIGHT = 0.1  # end-effector z (m) at which the automatic grasp st
 CAMERA_LOOK_AT = (0.23, 0.2, 0.54)
 CAMERA_DISTANCE, CAMERA_YAW, CAMERA_PITCH, CAMERA_FOV = 1.0, 245.0, -56.0, 20.0
 CAMERA_NEAR, CAMERA_FAR = 0.01, 10.0
-# Third-person view for render_mode="rgb_array" (the original GUI's debug camera).
-VIEW_LOOK_AT, VIEW_DISTANCE, VIEW_YAW, VIEW_PITCH = (0.52, -0.2, -0.33), 1.3, 180.0, -41.0
+# Third-person view for render_mode="rgb_array": from in front of the table, the tray filling
+# the lower half and room above it for the lift, so a grasped object stays in view (the
+# original GUI's debug camera, (0.52, -0.2, -0.33), 1.3, 180, -41, cut it off at the top).
+VIEW_LOOK_AT, VIEW_DISTANCE, VIEW_YAW, VIEW_PITCH = (0.55, 0.02, -0.12), 1.15, 180.0, -35.0
 VIEW_SIZE = 256
 
 

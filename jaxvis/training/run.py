@@ -17,6 +17,7 @@ import numpy as np
 
 from jaxvis.envs.vector import EnvWorkerDied
 from jaxvis.logging import RunProgress
+from jaxvis.policy import POLICY_DIR, write_export
 from jaxvis.training import provenance
 from jaxvis.training.cli import CliPaths, main_exit_code
 from jaxvis.training.compilation import enable_cache
@@ -144,7 +145,8 @@ def _train(
     try:
         has_checkpoint = resume and trainer.checkpoints.latest_step() is not None
         state = trainer.restore() if has_checkpoint else trainer.initial_state()
-        trainer.run(state, progress)
+        state = trainer.run(state, progress)
+        _export_policy(run_dir, config, state, trainer)
     except (Interrupted, OutOfTime, TrainingDiverged, EnvWorkerDied, WriteFailed) as error:
         progress.close()
         code, message = _ending(error, trainer.saved_season, run_dir, max_hours)
@@ -156,6 +158,21 @@ def _train(
     progress.close()
     print(summary(run_dir, config, write_curves(run_dir)))
     return 0
+
+
+def _export_policy(run_dir: Path, config: RunConfig, state, trainer: Trainer) -> None:
+    """Writes the finished run's final policy parameters, ``run_dir/policy/``
+    (``jaxvis.policy``), so that it can be evaluated and recorded without its checkpoints.
+
+    Raises:
+        WriteFailed: the export could not be written (``--resume`` writes it again).
+    """
+    env = trainer.env
+    try:
+        write_export(run_dir, config, state.agent, trainer.counters.season,
+                     env.single_observation_space, env.single_action_space)  # fmt: skip
+    except OSError as error:
+        raise WriteFailed(run_dir / POLICY_DIR, error) from error
 
 
 def _ending(error: Exception, saved: int, run_dir: Path, max_hours) -> tuple[int, str]:

@@ -19,6 +19,7 @@ from tiny_runs import (
     wait_for_checkpoint,
 )
 
+from jaxvis.training.build import AGENTS
 from jaxvis.training.learners import PPOLearner, check_finite
 from jaxvis.training.loop import metric_columns
 
@@ -61,9 +62,13 @@ def test_cli_trains_two_seeds_and_writes_finite_metrics(tmp_path, algo, extra):
     assert ("val_sampled_score" in rows[0]) == (mode == "both")
     if her != "none":  # the fraction of relabelled copies rewarded
         assert all(0.0 <= float(r["her/relabel_reward_rate"]) <= 1.0 for r in rows)
+    # A metric an update may leave undefined (IPG's critic/q_gap, when no replay batch holds
+    # both a success and a failure) is NaN or finite; every other is finite.
+    sparse = getattr(AGENTS[algo], "sparse_metrics", ())
     for row in rows:
         for name, value in row.items():
-            assert value != "" and math.isfinite(float(value)), (name, value)
+            ok = math.isfinite(float(value)) or (name in sparse and math.isnan(float(value)))
+            assert value != "" and ok, (name, value)
         # The season's update seconds: within the run's wall time; SAC may be in warm-up.
         update_s, wall = float(row["update_s"]), float(row["wall_time"])
         assert 0.0 <= update_s <= wall and (update_s > 0.0 or algo == "sac"), row
