@@ -86,9 +86,8 @@ class CommandsDirective(SphinxDirective):
 
     def run(self) -> list[nodes.Node]:
         rows = []
-        for name, (script, summary) in jaxvis_docs.SUBCOMMANDS.items():
-            today = f"python {script}" if script else "(not in this build yet)"
-            rows.append((f"jaxvis {name}", summary, today))
+        for name, (_, summary) in jaxvis_docs.SUBCOMMANDS.items():
+            rows.append((f"jaxvis {name}", summary, jaxvis_docs.same_as(name)))
         result: list[nodes.Node] = [
             _table(["command", "what it does", "the same as"], rows, (0, 2))
         ]

@@ -40,7 +40,8 @@ ROOT = Path(__file__).resolve().parents[2]
 # ------------------------------------------------------------------------ the jaxvis command
 
 # Subcommand -> the script that is its implementation today (relative to the repository) and
-# a one-line summary, used when ``jaxvis.__main__`` does not exist yet. ``None``: no script.
+# a one-line summary, used when ``jaxvis.__main__`` does not exist yet. ``None``: no script
+# (the commands table then names the command's module: :func:`same_as`).
 SUBCOMMANDS: dict[str, tuple[str | None, str]] = {
     "train": ("experiments/run.py", "train one run: seasons, validation, checkpoints, resume"),
     "sweep": ("experiments/sweep.py", "run a sweep file's grid of runs, locally or on Ray"),
@@ -134,6 +135,24 @@ def load_script(relative: str) -> types.ModuleType:
     finally:
         sys.path.remove(str(path.parent))
     return module
+
+
+def same_as(subcommand: str) -> str:
+    """What runs ``jaxvis <subcommand>`` without the entry point, for the commands table: its
+    script in a checkout (``python experiments/run.py``), else ``python -m MODULE`` where the
+    command runs a module of its own (``jaxvis record``: ``jaxvis.recording``), else
+    ``python -m jaxvis <subcommand>``, or that it is not in this build yet."""
+    script, _ = SUBCOMMANDS[subcommand]
+    if script is not None:
+        return f"python {script}"
+    module = command_module()
+    commands = getattr(importlib.import_module("jaxvis.commands"), "COMMANDS", {}) if module else {}
+    command = commands.get(subcommand)
+    if command is None:
+        return "(not in this build yet)"
+    if not command.module.startswith("jaxvis.commands."):
+        return f"python -m {command.module}"
+    return f"python -m jaxvis {subcommand}"
 
 
 def command_help() -> str | None:
