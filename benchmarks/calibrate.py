@@ -116,10 +116,10 @@ def class_of(config: RunConfig) -> str:
     """The cost class of a run config (module docstring), before the nearest-class fallback."""
     env = next((short for key, short in ENV_FAMILIES.items() if key in config.env), config.env)
     net = config.agent.network
-    if config.algo != "ipg" or config.her == "none":
+    if config.algo != "ipg" or config.her is None:
         name = config.algo
     else:
-        name = "ipg-her-F" if config.her.endswith("-F") else "ipg-her"
+        name = "ipg-her-F" if config.her.feature_distance else "ipg-her"
     parts = [env]
     if net.frame_stack > 1:
         parts.append(f"stack-{net.frame_stack}")

@@ -58,7 +58,7 @@ def main() -> None:
     parser.add_argument("--batches", type=int, default=20)
     args = parser.parse_args()
     config = read_config(args.run_dir)
-    if config.her == "none":
+    if config.her is None:
         parser.error(f"{args.run_dir} is not a HER run (her='none')")
     trainer = Trainer(config, args.run_dir)
     try:
@@ -68,7 +68,7 @@ def main() -> None:
         rows = [(False, "absolute", h) for h in args.thresholds]
         rows += [(True, "absolute", h) for h in args.thresholds]
         rows += [(True, "median", h) for h in args.median]
-        print(f"{config.algo} her={config.her} on {config.env}, buffer after season "
+        print(f"{config.algo} her={config.her_name} on {config.env}, buffer after season "
               f"{season} (seed 0); fraction of relabelled copies rewarded")  # fmt: skip
         print(
             "| distance | threshold | untrained torso | torso after season "

@@ -317,7 +317,7 @@ def measure_class(label: str, args: argparse.Namespace, watch: Watch) -> None:
     net = config.agent.network
     sets = f" (--set {' '.join(args.set)})" if args.set else ""
     print(
-        f"\n### {label}{sets}: {config.algo}, her {config.her}, stack {net.frame_stack}, "
+        f"\n### {label}{sets}: {config.algo}, her {config.her_name}, stack {net.frame_stack}, "
         f"attention {net.attention}-{net.arch}, lstm {net.use_lstm}; {config.seeds} seed(s) x "
         f"{config.envs_per_seed} envs, season {season.steps} x {season.envs} steps; seed "
         f"path {'vmap' if season.vmap else 'sequential'}, update loop {season.loop}\n"

@@ -27,7 +27,8 @@ from update_throughput import ACTION, BATCH, OBS, SEASON, timed, transitions
 
 from jaxvis.agents import PPOConfig, make_ppo
 from jaxvis.agents.base import gradient_step
-from jaxvis.agents.onpolicy import _actor_loss_on_images, _joint_loss, baseline_loss
+from jaxvis.agents.onpolicy import baseline_loss
+from jaxvis.agents.onpolicy.steps import _actor_loss_on_images, _joint_loss
 from jaxvis.agents.ppo.agent import ppo_actor_loss
 from jaxvis.training.updates import make_update
 

@@ -16,12 +16,8 @@ import numpy as np
 from update_throughput import ACTION, OBS, transitions
 
 from jaxvis.agents import PPOConfig, make_ppo
-from jaxvis.agents.onpolicy import (
-    _take_step,
-    make_season_batch,
-    minibatch_indices,
-    season_advantages,
-)
+from jaxvis.agents.onpolicy import make_season_batch, minibatch_indices, season_advantages
+from jaxvis.agents.onpolicy.season import _take_step
 
 MINIBATCHES, SIZE = 8, 128
 

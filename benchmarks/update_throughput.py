@@ -1,14 +1,15 @@
 """Update throughput per algorithm on the Kuka feature net: 1 seed, 5 seeds vmapped, 5 seeds on
 the sequential path, and 5 separate per-seed calls, side by side in one run.
 
-One "update" is what the host calls once per schedule tick: SAC's ``update_many`` over
-``--sac-steps`` replay batches of 128 (the original does 20 gradient steps), and for PPO and
-IPG one season of 1024 steps with ``--epochs`` epochs of 8 minibatches (20 in the paper's
-protocol, docs/protocol.md §7). Fewer steps and epochs keep the run short and scale every row
-of an algorithm alike. Every row goes through ``jaxvis.training.updates.make_update`` with
+One "update" is what the host calls once per schedule tick: for SAC the trainer's burst
+(``SACLearner.burst``: ``--sac-steps`` gradient steps, each on a replay batch of 128 sampled
+from a buffer of one season; the original does 20 steps), and for PPO and IPG one season of
+1024 steps with ``--epochs`` epochs of 8 minibatches (20 in the paper's protocol,
+docs/protocol.md §7). Fewer steps and epochs keep the run short and scale every row of an
+algorithm alike. PPO and IPG go through ``jaxvis.training.updates.make_update`` with
 ``--loop`` (default ``auto``: the host-driven epoch loop on the CPU, one scanned call
-elsewhere). The 5 separate calls and the sequential path are timed in alternation; "paired"
-is the median of their per-rep ratios.
+elsewhere); SAC's burst is always a host loop of jitted steps. The 5 separate calls and the
+sequential path are timed in alternation; "paired" is the median of their per-rep ratios.
 
     python benchmarks/update_throughput.py --reps 1     # a few minutes on 2 cores
     python benchmarks/update_throughput.py --sac-steps 20 --epochs 20 --reps 3   # full size
@@ -25,7 +26,10 @@ import gymnasium
 import jax
 import numpy as np
 
-from jaxvis.agents import IPGBatch, IPGConfig, PPOConfig, SACConfig, make_ipg, make_ppo, make_sac
+from jaxvis.agents import IPGBatch, IPGConfig, PPOConfig, SACConfig, make_ipg, make_ppo
+from jaxvis.training.build import build_run
+from jaxvis.training.config import RunConfig
+from jaxvis.training.learners import store_rows
 from jaxvis.training.seeds import resolve_seed_path
 from jaxvis.training.updates import UPDATE_LOOPS, make_update, resolve_update_loop
 from jaxvis.types import Transition
@@ -46,10 +50,8 @@ def transitions(rng: np.random.Generator, lead: tuple[int, ...]) -> Transition:
     )
 
 
-def build(algo: str, epochs: int, sac_steps: int, rng: np.random.Generator):
-    """(agent, one seed's batch) for ``algo`` with the default (paper) network."""
-    if algo == "sac":
-        return make_sac(SACConfig(), OBS, ACTION), transitions(rng, (sac_steps, BATCH))
+def build(algo: str, epochs: int, rng: np.random.Generator):
+    """(agent, one seed's batch) of PPO or IPG with the default (paper) network."""
     rollout = transitions(rng, (SEASON, 1))
     if algo == "ppo":
         return make_ppo(PPOConfig(num_epochs=epochs), OBS, ACTION), rollout
@@ -85,11 +87,40 @@ def timed_pair(first: Callable, second: Callable, reps: int) -> tuple[float, flo
     return statistics.median(firsts), statistics.median(seconds), ratio
 
 
+def sac_burst(seeds: int, seed_path: str, steps: int) -> Callable:
+    """The trainer's SAC burst of ``steps`` gradient steps for ``seeds`` seeds (built as a
+    run builds it, ``jaxvis.training.build``), on buffers holding one season each."""
+    agent_config = SACConfig(batch_size=BATCH, replay_capacity=SEASON)
+    config = RunConfig(algo="sac", agent=agent_config, seeds=seeds, seed_path=seed_path,
+                       season_steps=SEASON)  # fmt: skip
+    run = build_run(config, OBS, ACTION)
+    rows = transitions(np.random.default_rng(0), (seeds, SEASON, 1))
+    state = store_rows(run.initial_state(), rows, None)
+    owed = np.full(seeds, steps)
+    return lambda: run.learner.burst(state, owed)
+
+
+def measure_sac(steps: int, reps: int, vmap_reps: int) -> dict[str, float]:
+    """The rows of :func:`measure` for SAC's burst."""
+    one = [sac_burst(1, "sequential", steps) for _ in range(SEEDS)]
+    sequential = sac_burst(SEEDS, "sequential", steps)
+    separate, sequential_s, ratio = timed_pair(lambda: [burst() for burst in one], sequential, reps)
+    return {
+        "1 seed": timed(one[0], reps),
+        "5 separate calls": separate,
+        "5 seeds sequential": sequential_s,
+        "paired sequential / separate": ratio,
+        "5 seeds vmap": timed(sac_burst(SEEDS, "vmap", steps), vmap_reps),
+    }
+
+
 def measure(
     algo: str, epochs: int, sac_steps: int, reps: int, vmap_reps: int, loop: str
 ) -> dict[str, float]:
+    if algo == "sac":
+        return measure_sac(sac_steps, reps, vmap_reps)
     rng = np.random.default_rng(0)
-    agent, batch = build(algo, epochs, sac_steps, rng)
+    agent, batch = build(algo, epochs, rng)
     keys = jax.random.split(jax.random.key(0), SEEDS)
     stacked_batch = jax.tree.map(lambda x: np.stack([x] * SEEDS), batch)
     states = jax.vmap(agent.init)(keys)

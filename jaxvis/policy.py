@@ -84,7 +84,7 @@ class Policy:
     @property
     def goal_conditioned(self) -> bool:
         """Whether ``act`` takes (state, goal) pairs ``[2, *obs]`` (HER runs)."""
-        return self.config.her != "none"
+        return self.config.her is not None
 
     @property
     def obs_shape(self) -> tuple[int, ...]:
@@ -209,7 +209,7 @@ def write_export(
         "format_version": EXPORT_FORMAT_VERSION,
         "algo": config.algo,
         "env": config.env,
-        "her": config.her,
+        "her": config.her_name,
         "season": int(season),
         "seeds": int(config.seeds),
         "base_seed": int(config.seed),
@@ -382,7 +382,7 @@ def _from_export(run_dir: Path, config: RunConfig, season: int | None):
 
     meta = _read_export_meta(run_dir, season)
     spaces = _export_spaces(meta)
-    agent_space = agent_obs_space(spaces[0], config.her != "none")
+    agent_space = agent_obs_space(spaces[0], config.her is not None)
     agent = MAKERS[config.algo](config.agent, agent_space, spaces[1])
     template = jax.eval_shape(agent.init, jax.random.key(0))
     fields = acting_fields(template)

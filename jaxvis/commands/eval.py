@@ -26,6 +26,7 @@ import numpy as np
 
 from jaxvis.commands.visualize import UsageError, resolve_checkpoint, restore_seed_state
 from jaxvis.envs.vector import make_vector_env
+from jaxvis.training.algorithms import ALGORITHMS
 from jaxvis.training.config import read_config
 from jaxvis.training.evaluation import evaluate
 from jaxvis.training.loop import EVAL_SEED_OFFSET, env_wrappers
@@ -68,13 +69,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         run_dir, step = resolve_checkpoint(args.run)
         config = read_config(run_dir)
-        if config.algo not in ("ppo", "ipg"):
-            raise UsageError(f"{run_dir} is a {config.algo} run; allowed: ppo, ipg")
+        # The on-policy agents share the clipped Gaussian actor whose mean and spread this reads.
+        allowed = [name for name, a in ALGORITHMS.items() if a.on_policy]
+        if config.algo not in allowed:
+            raise UsageError(f"{run_dir} is a {config.algo} run; allowed: {', '.join(allowed)}")
         env = make_vector_env(config.env, 1, ENVS, workers=1, wrappers=env_wrappers(config))
         spaces = types.SimpleNamespace(observation_space=env.single_observation_space,
                                        action_space=env.single_action_space)  # fmt: skip
-        goals = config.her != "none"
-        print(f"{run_dir} ({config.algo}, her {config.her}, {config.env}), {args.episodes} "
+        goals = config.her is not None
+        print(f"{run_dir} ({config.algo}, her {config.her_name}, {config.env}), {args.episodes} "
               f"episodes per seed and mode\n")  # fmt: skip
         print("| seed | mode | success | mean abs(mu) | mean sigma | samples clipped |")
         print("|---|---|---:|---:|---:|---:|")

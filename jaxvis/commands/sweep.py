@@ -78,6 +78,10 @@ def make_parser() -> argparse.ArgumentParser:
         " --print-commands, each block's time box",
     )  # fmt: skip
     parser.add_argument("--ray", metavar="ADDRESS", help="run points as Ray tasks ('local')")
+    parser.add_argument(
+        "--gpus", type=float, metavar="G",
+        help="GPUs each point asks Ray for (default: the file's gpus, else 0: the CPU)",
+    )  # fmt: skip
     actions = parser.add_mutually_exclusive_group()
     actions.add_argument("--list", action="store_true", help="print the points and exit")
     actions.add_argument(
@@ -107,6 +111,8 @@ def chosen_sweep(args: argparse.Namespace) -> Sweep:
             raise ValueError(f"--only {unknown}: no such points in {str(args.config)!r}")
         chosen = tuple(p for p in sweep.points if p.name in args.only)
         sweep = dataclasses.replace(sweep, points=chosen)
+    if args.gpus is not None:
+        sweep = dataclasses.replace(sweep, gpus=args.gpus)
     if args.max_hours is not None and not args.max_hours > 0:
         raise ValueError(f"--max-hours {args.max_hours} is not allowed; allowed: hours > 0")
     return sweep

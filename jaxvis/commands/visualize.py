@@ -226,7 +226,7 @@ def visualize(args: argparse.Namespace) -> list[Path]:
     try:
         agent, state = restore_seed_state(config, run_dir, step, args.seed_index, env)
         act = jax.jit(lambda o: deterministic_act(agent, state, o))
-        goals, stacked = config.her != "none", config.agent.network.frame_stack > 1
+        goals, stacked = config.her is not None, config.agent.network.frame_stack > 1
         seed = config.seed + EVAL_SEED_OFFSET
         played = play_episodes(env, act, args.episodes, seed, goals, stacked)
         fps = env.metadata.get("render_fps", 10)
@@ -237,7 +237,7 @@ def visualize(args: argparse.Namespace) -> list[Path]:
 
 def write_outputs(args, run_dir: Path, config: RunConfig, agent, state, played, fps) -> list:
     """Computes the maps of the first episode's frames and writes both files."""
-    goals, stacked = config.her != "none", config.agent.network.frame_stack > 1
+    goals, stacked = config.her is not None, config.agent.network.frame_stack > 1
     out = args.out or run_dir / "visualize"
     out.mkdir(parents=True, exist_ok=True)
     compute = jax.jit(lambda o: saliency_maps(agent, state, o, goals, stacked))

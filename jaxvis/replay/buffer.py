@@ -221,6 +221,18 @@ def _zero_rows(x: jax.Array, num_envs: int, slots: int) -> jax.Array:
     return jnp.zeros((num_envs, slots, *x.shape), x.dtype)
 
 
+def _checked_obs(
+    example: Transition, capacity: int, num_envs: int, extra_frames: float, frame_stack: int
+) -> jax.Array:
+    """``example.obs`` as an array, after every check of :func:`init`'s arguments."""
+    _check_sizes(capacity, num_envs, extra_frames)
+    _check_frame_stack(frame_stack)
+    _check_example(example)
+    obs = jnp.asarray(example.obs)
+    _check_stack_shape(frame_stack, obs)
+    return obs
+
+
 def init(
     example: Transition,
     capacity: int = DEFAULT_CAPACITY,
@@ -248,18 +260,13 @@ def init(
             ``extra_frames``, an example that is not one transition, a ``frame_stack`` that
             is not an int >= 1, or ``F > 1`` with observations not shaped ``[F, ...]``.
     """
-    _check_sizes(capacity, num_envs, extra_frames)
-    _check_frame_stack(frame_stack)
-    _check_example(example)
-    obs = jnp.asarray(example.obs)
-    _check_stack_shape(frame_stack, obs)
+    obs = _checked_obs(example, capacity, num_envs, extra_frames, frame_stack)
     stacked = frame_stack > 1
     stack_shape, frame_shape = (obs.shape[:1], obs.shape[1:]) if stacked else ((), obs.shape)
     slots = -(-capacity // num_envs)
     # Per-episode extra frames, plus the oldest kept transition's stack history and obs frame.
     frame_slots = slots + math.ceil(extra_frames * slots) + frame_stack
-    counters = jnp.zeros((num_envs, slots), jnp.int32)
-    per_env = jnp.zeros((num_envs,), jnp.int32)
+    counters, per_env = jnp.zeros((num_envs, slots), jnp.int32), jnp.zeros(num_envs, jnp.int32)
     return BufferState(
         frames=jnp.zeros((num_envs, frame_slots, *frame_shape), obs.dtype),
         frame_count=per_env,

@@ -117,6 +117,14 @@ def parse_her(name: str, **options: Any) -> HERConfig | None:
     return HERConfig(strategy=strategy, feature_distance=suffix == "F", **options)
 
 
+def her_name(config: HERConfig | None) -> str:
+    """The CLI name of a HER config, the inverse of :func:`parse_her` on its strategy:
+    ``'none'``, ``'future'``, ``'future-F'``, ..."""
+    if config is None:
+        return "none"
+    return f"{config.strategy}-F" if config.feature_distance else config.strategy
+
+
 @flax.struct.dataclass
 class SuccessStore:
     """A ring of next observations that earned env reward 1 (arrays only).

@@ -116,9 +116,9 @@ def default_label(config: RunConfig) -> str:
         return config.algo
     network = config.agent.network
     parts = [config.algo]
-    if config.her != "none":
-        scale = "" if config.her_threshold_scale == "absolute" else f" {config.her_threshold_scale}"
-        parts.append(f"her {config.her}{scale}")
+    if config.her is not None:
+        scale = config.her.threshold_scale
+        parts.append(f"her {config.her_name}" + ("" if scale == "absolute" else f" {scale}"))
     if network.attention != "none":
         parts.append(f"{network.attention}-{network.arch}")
     if network.frame_stack > 1:

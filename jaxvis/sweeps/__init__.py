@@ -20,6 +20,7 @@ A sweep file (``jaxvis/sweeps/configs/*.yaml``, named on the command line by its
     grid:                            # ... crossed with the product of these option lists
       attention: [luong, bahdanau]
       arch: [0, 1, 2, 3]
+    gpus: 1                          # GPUs per point on a Ray cluster (default 0: the CPU)
 
 A point's options are ``base``, then its ``points`` entry, then its ``grid`` combination, then
 the sweep command's own overrides (``--seeds``, ``--seasons``, ... and ``--set``), later ones

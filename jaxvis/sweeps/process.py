@@ -5,6 +5,7 @@ as a signal, and the cores it is pinned to. What the local and the Ray runner bo
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import fcntl
 import json
 import os
@@ -17,6 +18,7 @@ from typing import Any
 
 CLAIMS_FILENAME = "jaxvis-cpu-claims.json"
 POLL_S = 0.5  # how often a running point looks for the stop file
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
 def _update_claims(path: Path, change: Callable[[dict[str, int]], Any]) -> Any:
@@ -78,6 +80,7 @@ def run_point(
     stop_path: str,
     deadline: float | None = None,
     cpus: int | None = None,
+    die_with_caller: bool = False,
 ) -> tuple[int | None, float, int]:
     """Runs one block's train command, its output appended to ``log_path``; returns
     ``(exit status, wall seconds, signal or 0)``, the status None when it did not start (the
@@ -90,8 +93,10 @@ def run_point(
     keeps the interrupted season's checkpoint. The signal is returned as well because a run
     signalled in its last season finishes it and exits 0, and the sweep must still stop
     there. With ``cpus``, the run and its env workers are pinned to that many claimed cores
-    (:func:`claimed_cpus`), which XLA's thread pool also sizes itself to. Module-level so that
-    Ray can ship it to a worker."""
+    (:func:`claimed_cpus`), which XLA's thread pool also sizes itself to. With
+    ``die_with_caller`` the kernel kills the run when the calling process dies (Linux's
+    ``PR_SET_PDEATHSIG``): a retried Ray task then never finds its block's last run still
+    writing. Module-level so that Ray can ship it to a worker."""
     start = time.time()
     if Path(stop_path).exists() or (deadline is not None and deadline <= start):
         return None, 0.0, 0
@@ -100,7 +105,10 @@ def run_point(
         command += ["--max-hours", f"{(deadline - start) / 3600.0:.6f}"]
     with claimed_cpus(cpus) if cpus else contextlib.nullcontext() as pinned:
         with open(log_path, "a") as log:
-            child = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
+            before_exec = _die_with_parent if die_with_caller else None
+            child = subprocess.Popen(
+                command, stdout=log, stderr=subprocess.STDOUT, preexec_fn=before_exec
+            )
             if pinned:  # before the run starts its threads and env workers, which inherit it
                 os.sched_setaffinity(child.pid, pinned)
             received = 0
@@ -109,6 +117,11 @@ def run_point(
                     received = int(Path(stop_path).read_text() or signal.SIGTERM)
                     child.send_signal(received)
     return code, time.time() - start, received
+
+
+def _die_with_parent() -> None:
+    """In the child before ``exec``: SIGKILL when the parent dies (Linux ``prctl``)."""
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
 
 
 def _wait(child: subprocess.Popen) -> int | None:

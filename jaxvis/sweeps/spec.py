@@ -19,7 +19,7 @@ import yaml
 from jaxvis.training.config import NETWORK_OPTIONS, RUN_OPTIONS, RunConfig, build_run_config
 
 POINT_OPTIONS = (*RUN_OPTIONS, *NETWORK_OPTIONS, "preset", "set", "seed_block")
-FILE_KEYS = ("name", "description", "base", "points", "grid")
+FILE_KEYS = ("name", "description", "base", "points", "grid", "gpus")
 SHIPPED_SUFFIX = ".yaml"
 CHECKOUT_DIR = Path("experiments", "configs")  # the shipped files' old home (a link to them)
 
@@ -47,11 +47,18 @@ class SweepPoint:
 
 @dataclasses.dataclass(frozen=True)
 class Sweep:
-    """An expanded sweep file: its name, description and points in file order."""
+    """An expanded sweep file: its name, description and points in file order, and the
+    GPUs each point asks a Ray cluster for (``gpus``; 0: none, the CPU)."""
 
     name: str
     description: str
     points: tuple[SweepPoint, ...]
+    gpus: float = 0.0
+
+    def __post_init__(self) -> None:
+        gpus = self.gpus
+        if isinstance(gpus, bool) or not isinstance(gpus, int | float) or not 0 <= gpus < 1e6:
+            _fail(self.name, f"gpus={gpus!r} is not allowed; allowed: a number >= 0")
 
 
 def _fail(source: str, message: str) -> None:
@@ -130,7 +137,8 @@ def expand(data: Mapping[str, Any], source: str, overrides: Mapping[str, Any] = 
     if repeated:
         _fail(source, f"points share the run names {repeated}; give each a distinct 'name'")
     name = data.get("name") or Path(source).stem
-    return Sweep(name=str(name), description=str(data.get("description", "")), points=tuple(built))
+    description = str(data.get("description", ""))
+    return Sweep(str(name), description, tuple(built), data.get("gpus", 0.0))
 
 
 def grid_combinations(source: str, grid: Any) -> list[dict[str, Any]]:

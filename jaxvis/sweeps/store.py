@@ -101,6 +101,7 @@ class Task:
     argv: tuple[str, ...]  # RUN_COMMAND --resume DIR --seasons N (the deadline added at start)
     log: Path
     cpus: int
+    gpus: float = 0.0  # the sweep's GPUs per point (Ray's num_gpus)
 
 
 @dataclasses.dataclass
@@ -152,7 +153,7 @@ def plan(sweep: Sweep, directory: Path, store: Path, book: SweepBook) -> list[Ta
                 write_config(config, run_dir)
             argv = (*RUN_COMMAND, "--resume", str(run_dir), "--seasons", str(config.seasons))
             log = method / f"{run_dir.name}.log"
-            tasks[run_dir] = Task(name, run_dir, argv, log, cpus_needed(config))
+            tasks[run_dir] = Task(name, run_dir, argv, log, cpus_needed(config), sweep.gpus)
     return list(tasks.values())
 
 

@@ -13,19 +13,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxvis.agents import IPGAgent, PPOAgent, SACAgent, make_ipg, make_ppo, make_sac
-from jaxvis.agents.chance import ChanceAgent, make_chance
-from jaxvis.replay.her import HERConfig, parse_her, success_init
+from jaxvis.replay.her import HERConfig, success_init
+from jaxvis.training.algorithms import ALGORITHMS
 from jaxvis.training.config import RunConfig
-from jaxvis.training.learners import LEARNERS, LearnerState
+from jaxvis.training.learners import LearnerState
 from jaxvis.training.seeds import over_seeds
 from jaxvis.types import Transition
 
-MAKERS = {"sac": make_sac, "ppo": make_ppo, "ipg": make_ipg, "random": make_chance,
-          "zero": make_chance}  # fmt: skip
-# The agent classes, whose metric_names give metrics.csv's update columns (training.loop).
-AGENTS = {"sac": SACAgent, "ppo": PPOAgent, "ipg": IPGAgent, "random": ChanceAgent,
-          "zero": ChanceAgent}  # fmt: skip
+# Views of the algorithm table (``jaxvis.training.algorithms``): the agent factories and
+# the agent classes.
+MAKERS = {name: a.make_agent for name, a in ALGORITHMS.items()}
+AGENTS = {name: a.agent_cls for name, a in ALGORITHMS.items()}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,7 +32,7 @@ class Run:
 
     Attributes:
         config: the run config.
-        her: the parsed HER config, or None without HER.
+        her: the HER config, or None without HER (``config.her``).
         agent: the agent, for (state, goal) pairs of observations with HER.
         learner: the agent's learner (``jaxvis.training.learners``).
         example: one zero transition of the env's plain spaces (the buffers' shapes).
@@ -72,10 +70,11 @@ def build_run(
     config: RunConfig, obs_space: gymnasium.spaces.Box, action_space: gymnasium.spaces.Box
 ) -> Run:
     """The run of ``config`` on an env with one sub-env's ``obs_space`` and ``action_space``."""
-    her = parse_her(config.her, **config.her_options)
-    agent = MAKERS[config.algo](config.agent, agent_obs_space(obs_space, her is not None),
-                                action_space)  # fmt: skip
-    learner = LEARNERS[config.algo](agent, config.seed_path, config.update_loop, her)
+    her = config.her
+    algorithm = ALGORITHMS[config.algo]
+    agent_space = agent_obs_space(obs_space, her is not None)
+    agent = algorithm.make_agent(config.agent, agent_space, action_space)
+    learner = algorithm.learner(agent, config.seed_path, config.update_loop, her)
     return Run(config, her, agent, learner, example_transition(obs_space, action_space))
 
 

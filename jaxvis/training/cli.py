@@ -224,7 +224,7 @@ def with_auto_envs(config: RunConfig, options: Mapping[str, Any]) -> RunConfig:
 def default_out_dir(config: RunConfig, now: float | None = None) -> Path:
     """``runs/<algo>-<her>-<YYYYmmdd-HHMMSS>``."""
     stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(now))
-    return DEFAULT_RUNS_DIR / f"{config.algo}-{config.her}-{stamp}"
+    return DEFAULT_RUNS_DIR / f"{config.algo}-{config.her_name}-{stamp}"
 
 
 def _flatten(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

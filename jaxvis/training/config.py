@@ -12,8 +12,11 @@ Sources, lowest priority first:
 
 Every override is coerced by the field's annotation (``int``, ``float``, ``bool``, ``str``,
 ``tuple[int, ...]``, ``X | None``) and applied with ``dataclasses.replace``, so the configs'
-own ``__post_init__`` validate the values. Unknown keys and wrong types raise ``ValueError``
-naming the dotted key (``RunConfig.agent.network.attention``).
+own ``__post_init__`` validate the values (the engine: ``jaxvis.training.overrides``).
+Unknown keys and wrong types raise ``ValueError`` naming the dotted key
+(``RunConfig.agent.network.attention``). HER is one nested ``replay.her.HERConfig``
+(``RunConfig.her``, None without HER), named on the command line as ``--her future-F``
+(:func:`her_overrides`). The algorithms are one table (``jaxvis.training.algorithms``).
 """
 
 from __future__ import annotations
@@ -21,48 +24,42 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import tomllib
-import types
-import typing
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 import gymnasium
-import yaml
 
-from jaxvis.agents.chance import RandomConfig, ZeroConfig
 from jaxvis.agents.ipg.config import IPGConfig
-from jaxvis.agents.ppo.config import PPOConfig
-from jaxvis.agents.sac.config import SACConfig
 from jaxvis.envs.spaces import check_env_id, is_vector_env
-from jaxvis.replay.her import HER_NAMES, parse_her
+from jaxvis.replay.her import HER_NAMES, HERConfig, her_name, parse_her
+from jaxvis.training.algorithms import (  # noqa: F401  (ALGOS ...: views kept importable here)
+    AGENT_CONFIGS,
+    ALGORITHMS,
+    ALGOS,
+    CHANCE_ALGOS,
+    AgentConfig,
+)
+from jaxvis.training.overrides import (  # noqa: F401  (coerce_value ...: importable here too)
+    apply_overrides,
+    coerce_value,
+    dotted_override,
+    load_override_file,
+    merge_overrides,
+    new_config,
+    parse_set_override,
+    split_set_override,
+)
 from jaxvis.training.seeds import SEED_PATHS
 from jaxvis.training.updates import UPDATE_LOOPS
 from jaxvis.validation import check_choice, check_int, reject
 
-AgentConfig = SACConfig | PPOConfig | IPGConfig | RandomConfig | ZeroConfig
-
-# Chance baselines (jaxvis.agents.chance): the same harness with uniform or zero actions.
-CHANCE_ALGOS = ("random", "zero")
-ALGOS = ("sac", "ppo", "ipg", *CHANCE_ALGOS)
-AGENT_CONFIGS: dict[str, type] = {"sac": SACConfig, "ppo": PPOConfig, "ipg": IPGConfig,
-                                  "random": RandomConfig, "zero": ZeroConfig}  # fmt: skip
 PRESETS = ("code", "paper-table", "original")
-# ``--preset original``: the authors' code paths per algorithm, bugs included, that jaxvis
-# corrects by default (docs/protocol.md §16, its preset column). The code's hyperparameters
-# are the defaults already. HER-dependent switches are in :func:`preset_overrides`.
-ORIGINAL_AGENT: dict[str, dict[str, Any]] = {
-    "ppo": {"likelihood": "clipped_action", "per_dimension_ratio": True,
-            "time_limit_as_terminal": True},
-    "ipg": {"likelihood": "clipped_action", "per_dimension_ratio": True,
-            "time_limit_as_terminal": True, "off_policy_scale": "original", "target_keep": 0.0,
-            "dpg_through_critic_state": True, "baseline_broadcast": True,
-            "critic_broadcast": True},
-    "sac": {"actor_trains_torso": True},
-}  # fmt: skip
+# ``--preset original``'s agent switches per algorithm (``Algorithm.original``); the
+# HER-dependent ones are in :func:`preset_overrides`.
+ORIGINAL_AGENT = {name: dict(a.original) for name, a in ALGORITHMS.items() if a.original}
 ENV_ALIASES = {
     "kuka": "jaxvis/KukaDiverseObject-v0",
     "kuka-test": "jaxvis/KukaDiverseObjectTest-v0",
@@ -73,8 +70,11 @@ ENV_ALIASES = {
     "reach-goal": "jaxvis/ImageReachGoal-v0",
     "reach-goal-easy": "jaxvis/ImageReachGoalEasy-v0",
 }
-# Marks a config.json as written by jaxvis (``--resume`` refuses anything else).
-CONFIG_FORMAT = "jaxvis.RunConfig/1"
+# Marks a config.json as written by jaxvis (``--resume`` refuses anything else). Format 2 has
+# ``her`` nested (a HERConfig or null); format 1's flat ``her`` name and ``her_threshold``,
+# ``her_threshold_scale`` and ``her_k`` still load (:data:`LEGACY_HER_KEYS`).
+CONFIG_FORMAT = "jaxvis.RunConfig/2"
+FLAT_HER_FORMAT = "jaxvis.RunConfig/1"
 CONFIG_FILENAME = "config.json"
 EVAL_MODES = ("deterministic", "sampled", "both")
 # CLI option -> dotted config key; the other options map to the RunConfig field of their name.
@@ -112,11 +112,13 @@ class RunConfig:
     """One training run: S seeds x E envs in one process (defaults: the paper's protocol)."""
 
     algo: str = "ipg"  # 'sac' | 'ppo' | 'ipg', or a chance baseline 'random' | 'zero'
-    # HER goal choice (paper Sec. III-F), one of replay.her.HER_NAMES; off-policy replay only
-    # (not PPO). The '-F' variants use feature distance: the distance between the torso's
-    # features of the goal and the next observation, not their pixels, decides the
-    # relabelled reward.
-    her: str = "none"
+    # HER (paper Sec. III-F): how replay batches are relabelled (replay.her.HERConfig: goal
+    # strategy, feature distance, threshold h and its scale, copies k), None: no HER;
+    # off-policy replay only (not PPO). On the command line ``--her future-F`` names the
+    # strategy (replay.her.HER_NAMES; '-F': the distance between the torso's features of the
+    # goal and the next observation, not their pixels, decides the relabelled reward) and
+    # ``--set her.threshold=0.6`` sets an option (:func:`her_overrides`).
+    her: HERConfig | None = None
     env: str = "jaxvis/KukaDiverseObject-v0"  # a registered jaxvis env id (aliases resolved)
     seeds: int = 1  # independent seeds, vmapped (or looped) over a leading axis S
     envs_per_seed: int = 1  # training sub-envs per seed, E
@@ -135,25 +137,17 @@ class RunConfig:
     # The N updates of one host call: 'scan' = one lax.scan, 'host' = a Python loop of jitted
     # steps, 'auto' = the loop's choice per backend (XLA:CPU compiles long scans slowly).
     update_loop: str = "auto"
-    her_threshold: float = 0.3  # HER's h: a hindsight goal is reached iff distance < h
-    # 'absolute' (the paper's h) or 'median' (h x the batch's median distance between
-    # different replay states; jaxvis.replay.her): the scale-free option for '-F'.
-    her_threshold_scale: str = "absolute"
-    her_k: int = 1  # relabelled copies per sampled transition (original: 1, a 1:1 mix)
     agent: AgentConfig = dataclasses.field(default_factory=IPGConfig)  # matches algo
 
     def __post_init__(self) -> None:
         _check_choice("algo", self.algo, ALGOS)
-        _check_choice("her", self.her, HER_NAMES)
-        if self.algo == "ppo" and self.her != "none":
-            _fail("her", self.her, "'none' with algo='ppo' (HER relabels a replay buffer)")
-        if self.algo in CHANCE_ALGOS and self.her != "none":
-            _fail("her", self.her, f"'none' with algo={self.algo!r} (a baseline learns nothing)")
-        try:
-            parse_her("future", **self.her_options)
-        except ValueError as error:
-            name = str(error).removeprefix("HERConfig.")
-            raise ValueError(f"RunConfig.her_{name}") from None
+        if self.her is not None and not isinstance(self.her, HERConfig):
+            _fail("her", self.her, "a replay.her.HERConfig or None")
+        algorithm = ALGORITHMS[self.algo]
+        if self.her is not None and not algorithm.supports_her:
+            why = "HER relabels a replay buffer"
+            why = "a baseline learns nothing" if algorithm.chance else why
+            _fail("her", self.her_name, f"'none' with algo={self.algo!r} ({why})")
         try:
             check_env_id(self.env)
         except ValueError as error:
@@ -173,7 +167,7 @@ class RunConfig:
         _check_choice("seed_path", self.seed_path, SEED_PATHS)
         _check_choice("eval_mode", self.eval_mode, EVAL_MODES)
         _check_choice("update_loop", self.update_loop, UPDATE_LOOPS)
-        expected = AGENT_CONFIGS[self.algo]
+        expected = algorithm.config_cls
         if type(self.agent) is not expected:
             _fail(
                 "agent", type(self.agent).__name__, f"a {expected.__name__} for algo={self.algo!r}"
@@ -182,16 +176,15 @@ class RunConfig:
         if self.season_steps % minibatches:
             _fail("season_steps", self.season_steps,
                   f"a multiple of agent.num_minibatches={minibatches}")  # fmt: skip
-        batch_name = "replay_batch_size" if self.algo == "ipg" else "batch_size"
-        batch = getattr(self.agent, batch_name, None)
-        if self.her != "none" and batch % (self.her_k + 1):
-            _fail(f"agent.{batch_name}", batch, f"a multiple of her_k + 1 = {self.her_k + 1}")
+        batch_name = algorithm.her_batch
+        if self.her is not None and getattr(self.agent, batch_name) % (self.her.k + 1):
+            batch = getattr(self.agent, batch_name)
+            _fail(f"agent.{batch_name}", batch, f"a multiple of her.k + 1 = {self.her.k + 1}")
 
     @property
-    def her_options(self) -> dict[str, Any]:
-        """The ``HERConfig`` fields this config sets (``replay.her.parse_her``)."""
-        return {"threshold": self.her_threshold, "threshold_scale": self.her_threshold_scale,
-                "k": self.her_k}  # fmt: skip
+    def her_name(self) -> str:
+        """HER's name on the command line: 'none', 'future', 'future-F', ..."""
+        return her_name(self.her)
 
 
 # The most envs per seed `auto` picks: beyond it a season's episodes get short per env.
@@ -214,22 +207,23 @@ def auto_envs_per_seed(seeds: int, season_steps: int, cpus: int | None = None) -
     return max(e for e in range(1, target + 1) if season_steps % e == 0)
 
 
-def preset_overrides(preset: str, algo: str, her: Any) -> dict[str, Any]:
+def preset_overrides(preset: str, algo: str, with_her: bool) -> dict[str, Any]:
     """The nested overrides ``preset`` implies beyond :func:`default_agent` (lowest priority
-    after the implied ones): for 'original', :data:`ORIGINAL_AGENT`; the missing /255 on each
-    episode's first observation (PPO and IPG without HER); critics blind to the goal (HER);
-    the sampled validation policy (SAC, and IPG without HER). Nothing for the other presets
-    or a chance baseline."""
-    if preset != "original" or algo in CHANCE_ALGOS:
+    after the implied ones): for 'original', the algorithm's ``original`` switches; the
+    missing /255 on each episode's first observation (on-policy algorithms without HER);
+    critics blind to the goal (HER); the sampled validation policy where the original used
+    it (``Algorithm.original_sampled_validation``). Nothing for the other presets or a
+    chance baseline."""
+    algorithm = ALGORITHMS.get(algo)
+    if preset != "original" or algorithm is None or algorithm.chance:
         return {}
-    with_her = her != "none"
     network: dict[str, Any] = {}
-    if algo in ("ppo", "ipg") and not with_her:
+    if algorithm.on_policy and not with_her:
         network["first_obs_unscaled"] = True
     if with_her:
         network["critic_sees_goal"] = False
-    agent = {**ORIGINAL_AGENT[algo], **({"network": network} if network else {})}
-    sampled = algo == "sac" or (algo == "ipg" and not with_her)
+    agent = {**algorithm.original, **({"network": network} if network else {})}
+    sampled = with_her in algorithm.original_sampled_validation
     return {"agent": agent, **({"eval_mode": "sampled"} if sampled else {})}
 
 
@@ -239,143 +233,8 @@ def default_agent(algo: str, preset: str = "code") -> AgentConfig:
     _check_choice("algo", algo, ALGOS)
     if preset not in PRESETS:
         raise ValueError(f"preset={preset!r} is not allowed; allowed: one of {PRESETS}")
-    cls = AGENT_CONFIGS[algo]
+    cls = ALGORITHMS[algo].config_cls
     return cls.paper_table() if preset == "paper-table" else cls()
-
-
-def _type_name(annotation: Any) -> str:
-    if isinstance(annotation, type):
-        return annotation.__name__
-    return str(annotation).replace("typing.", "")
-
-
-def _fail_type(key: str, annotation: Any, value: Any) -> NoReturn:
-    raise ValueError(f"{key}: expected {_type_name(annotation)}, got {value!r}")
-
-
-def coerce_value(key: str, annotation: Any, value: Any) -> Any:
-    """``value`` converted to the field type ``annotation``, or ValueError naming ``key``.
-
-    Accepts exact types only (no bool for int, no int for bool, lists for tuples), plus an
-    int or a numeric string for a float: PyYAML reads ``1e-3`` (no dot) as a string.
-    """
-    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
-    if origin is types.UnionType or origin is typing.Union:
-        # Only ``X | None`` occurs among the config fields.
-        (inner,) = [a for a in args if a is not type(None)]
-        if value is None and type(None) in args:
-            return None
-        return coerce_value(key, inner, value)
-    if origin is tuple:
-        if not isinstance(value, list | tuple):
-            _fail_type(key, annotation, value)
-        return tuple(coerce_value(f"{key}[{i}]", args[0], v) for i, v in enumerate(value))
-    if annotation is float:
-        return _coerce_float(key, value)
-    if annotation in (int, bool, str) and type(value) is annotation:
-        return value
-    _fail_type(key, annotation, value)
-
-
-def _coerce_float(key: str, value: Any) -> float:
-    if isinstance(value, int | float) and not isinstance(value, bool):
-        return float(value)
-    if isinstance(value, str):
-        try:
-            return float(value)
-        except ValueError:
-            pass
-    _fail_type(key, float, value)
-
-
-def apply_overrides(config: Any, overrides: Mapping[str, Any], prefix: str = "RunConfig") -> Any:
-    """``config`` (a frozen dataclass) with the nested ``overrides`` applied, one
-    ``dataclasses.replace`` per dataclass level so its ``__post_init__`` validates.
-
-    Raises:
-        ValueError: an unknown key (naming it and the allowed ones), a wrong type, or a value
-            the config's own validation rejects.
-    """
-    if not isinstance(overrides, Mapping):
-        raise ValueError(f"{prefix}: expected a mapping of field names, got {overrides!r}")
-    hints = typing.get_type_hints(type(config))
-    changes = {}
-    # Scalars first, so a bad top-level value is named before a nested config trips on it.
-    nested_last = sorted(overrides.items(), key=lambda item: isinstance(item[1], Mapping))
-    for name, value in nested_last:
-        key = f"{prefix}.{name}"
-        if name not in hints:
-            raise ValueError(f"unknown key {key!r}; allowed: {', '.join(hints)}")
-        current = getattr(config, name)
-        if dataclasses.is_dataclass(current):
-            changes[name] = apply_overrides(current, value, key)
-        else:
-            changes[name] = coerce_value(key, hints[name], value)
-    return dataclasses.replace(config, **changes)
-
-
-def merge_overrides(*layers: Mapping[str, Any]) -> dict[str, Any]:
-    """Deep merge of nested dicts; later layers win, mappings merge key by key."""
-    merged: dict[str, Any] = {}
-    for layer in layers:
-        for name, value in layer.items():
-            if isinstance(value, Mapping) and isinstance(merged.get(name), Mapping):
-                merged[name] = merge_overrides(merged[name], value)
-            else:
-                merged[name] = dict(value) if isinstance(value, Mapping) else value
-    return merged
-
-
-def load_override_file(path: str | Path) -> dict[str, Any]:
-    """The nested overrides in a ``.yaml``/``.yml`` (safe_load) or ``.toml`` file.
-
-    Raises:
-        ValueError: unknown suffix, unreadable file, malformed content or a non-mapping top.
-    """
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in (".yaml", ".yml", ".toml"):
-        raise ValueError(
-            f"config file {str(path)!r}: suffix {suffix!r}; allowed: .yaml, .yml, .toml"
-        )
-    try:
-        text = path.read_text()
-        data = tomllib.loads(text) if suffix == ".toml" else yaml.safe_load(text)
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, tomllib.TOMLDecodeError) as error:
-        raise ValueError(f"config file {str(path)!r} could not be read: {error}") from error
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise ValueError(f"config file {str(path)!r}: expected a mapping at the top, got {data!r}")
-    return data
-
-
-def parse_set_override(text: str) -> dict[str, Any]:
-    """``'agent.network.attention=luong'`` -> ``{'agent': {'network': {'attention': 'luong'}}}``.
-
-    The value is read as a YAML scalar or flow list (``3``, ``1.0e-3``, ``true``, ``[16, 32]``).
-    """
-    return dotted_override(*split_set_override(text))
-
-
-def split_set_override(text: str) -> tuple[str, Any]:
-    """``'agent.gamma=0.9'`` -> ``('agent.gamma', 0.9)``: the value read as YAML."""
-    key, sep, raw = text.partition("=")
-    key = key.strip()
-    if not sep or not all(key.split(".")):
-        raise ValueError(f"--set {text!r}: expected key.path=value, e.g. agent.gamma=0.99")
-    try:
-        return key, yaml.safe_load(raw)
-    except yaml.YAMLError as error:
-        raise ValueError(f"--set {text!r}: the value is not valid YAML: {error}") from error
-
-
-def dotted_override(key: str, value: Any) -> dict[str, Any]:
-    """``('agent.network.arch', 2)`` -> ``{'agent': {'network': {'arch': 2}}}``."""
-    nested: dict[str, Any] = {}
-    for part in reversed(key.split(".")):
-        nested = {part: nested or value}
-    return nested
 
 
 def option_overrides(options: Mapping[str, Any]) -> dict[str, Any]:
@@ -401,21 +260,56 @@ def requested_overrides(options: Mapping[str, Any]) -> dict[str, Any]:
     layers.extend(parse_set_override(text) for text in options.get("set") or ())
     # Already parsed ``set`` pairs (a sweep file's ``set`` mapping) come after the strings.
     layers.extend(dotted_override(k, v) for k, v in (options.get("set_values") or {}).items())
-    merged = merge_overrides(*layers)
+    merged = fold_flat_her(merge_overrides(*map(her_overrides, layers)))
     env = merged.get("env")
     if isinstance(env, str):
         merged["env"] = ENV_ALIASES.get(env, env)
     return merged
 
 
-def implied_overrides(algo: str, her: Any, env: Any = None) -> dict[str, Any]:
+# The flat HER keys of config format 1 (and of ``--set`` then): ``her_threshold=0.6`` is
+# ``her.threshold=0.6`` (``replay.her.HERConfig``).
+LEGACY_HER_KEYS = {"her_threshold": "threshold", "her_threshold_scale": "threshold_scale",
+                   "her_k": "k"}  # fmt: skip
+
+
+def her_overrides(layer: Mapping[str, Any]) -> dict[str, Any]:
+    """One override layer with a HER name (``her: future-F``, the CLI's form) in the nested
+    form: ``{'strategy': 'future', 'feature_distance': True}``, or None for 'none'.
+
+    Raises:
+        ValueError: a HER name not in ``replay.her.HER_NAMES``, naming it.
+    """
+    layer = dict(layer)
+    if isinstance(layer.get("her"), str):
+        try:
+            her = parse_her(layer["her"])
+        except ValueError:
+            _fail("her", layer["her"], f"one of {HER_NAMES}")
+        layer["her"] = her and {"strategy": her.strategy, "feature_distance": her.feature_distance}
+    return layer
+
+
+def fold_flat_her(overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """Merged overrides with the flat :data:`LEGACY_HER_KEYS` moved into ``her`` (a nested
+    ``her.*`` key of the same option wins), or dropped where HER stays off: format 1 held
+    them in every config, with or without HER."""
+    overrides = dict(overrides)
+    options = {LEGACY_HER_KEYS[k]: overrides.pop(k) for k in LEGACY_HER_KEYS if k in overrides}
+    if options and isinstance(overrides.get("her"), Mapping):
+        overrides["her"] = {**options, **overrides["her"]}
+    return overrides
+
+
+def implied_overrides(algo: str, with_her: bool, env: Any = None) -> dict[str, Any]:
     """Agent settings that follow from run choices (lowest priority): HER -> the networks see
     the goal; a state-vector env -> the MLP torso."""
     agent: dict[str, Any] = {}
-    if algo in CHANCE_ALGOS:  # no network to adapt
+    algorithm = ALGORITHMS.get(algo)
+    if algorithm is None or algorithm.chance:  # no network to adapt (or a bad algo, refused later)
         return {"agent": agent}
     network: dict[str, Any] = {}
-    if her in HER_NAMES and her != "none" and algo != "ppo":
+    if with_her and algorithm.supports_her:
         network["goal_conditioned"] = True
     if isinstance(env, str) and env in gymnasium.registry and is_vector_env(env):
         network["torso"] = "mlp"
@@ -434,12 +328,12 @@ def build_run_config(options: Mapping[str, Any]) -> RunConfig:
     """
     requested = requested_overrides(options)
     algo = coerce_value("RunConfig.algo", str, requested.get("algo", RunConfig.algo))
-    her = requested.get("her", RunConfig.her)
+    with_her = requested.get("her", RunConfig.her) is not None
     preset = options.get("preset") or "code"
     base = RunConfig(algo=algo, agent=default_agent(algo, preset))
     env = requested.get("env", RunConfig.env)
-    implied = implied_overrides(algo, her, env)
-    preset_layer = preset_overrides(preset, algo, her)
+    implied = implied_overrides(algo, with_her, env)
+    preset_layer = preset_overrides(preset, algo, with_her)
     return apply_overrides(base, merge_overrides(implied, preset_layer, requested))
 
 
@@ -462,9 +356,9 @@ def config_from_dict(data: Mapping[str, Any]) -> RunConfig:
     Raises:
         ValueError: not a jaxvis run config, an unknown agent class, or a bad field.
     """
-    if not isinstance(data, Mapping) or data.get("format") != CONFIG_FORMAT:
+    if not isinstance(data, Mapping) or data.get("format") not in (CONFIG_FORMAT, FLAT_HER_FORMAT):
         raise ValueError(f"not a jaxvis run config (expected format {CONFIG_FORMAT!r})")
-    fields = {k: v for k, v in data.items() if k != "format"}
+    fields = fold_flat_her(her_overrides({k: v for k, v in data.items() if k != "format"}))
     agent = dict(fields.pop("agent", {}))
     classes = {cls.__name__: (algo, cls) for algo, cls in AGENT_CONFIGS.items()}
     name = agent.pop("class", None)
@@ -490,15 +384,35 @@ SPEED_ONLY = (("agent", "season_chunk"), ("agent", "network", "conv_chunk"))
 
 def method_key(config: RunConfig) -> str:
     """The canonical JSON of ``config`` without :data:`NOT_THE_METHOD` and :data:`SPEED_ONLY`:
-    equal keys mean the same method, so their runs' seeds pool (``experiments/plot.py``) and
-    a sweep runs one of them (``jaxvis.training.sweep``)."""
-    data = {k: v for k, v in config_to_dict(config).items() if k not in NOT_THE_METHOD}
+    equal keys mean the same method, so their runs' seeds pool (``jaxvis report``) and a
+    sweep runs one of them (``jaxvis.sweeps``). In format 1's layout (:func:`flat_her`), so
+    that the keys of runs from before format 2, and the point store's directory names (their
+    digests), stay the same."""
+    data = {k: v for k, v in flat_her(config_to_dict(config)).items() if k not in NOT_THE_METHOD}
     for *parents, name in SPEED_ONLY:
         table = data
         for parent in parents:
             table = table.get(parent, {})
         table.pop(name, None)
     return json.dumps(data, sort_keys=True)
+
+
+def flat_her(data: dict[str, Any]) -> dict[str, Any]:
+    """A format 2 :func:`config_to_dict` in format 1's layout: ``her`` as its CLI name
+    followed by the flat :data:`LEGACY_HER_KEYS` at their defaults without HER (format 1
+    always wrote them), and a HERConfig field format 1 lacked only where it is not at its
+    default (``her_success_capacity``, ...)."""
+    her = data["her"]
+    config = HERConfig(**her) if her is not None else None
+    flat = {**data, "format": FLAT_HER_FORMAT, "her": her_name(config)}
+    default = dataclasses.asdict(HERConfig(strategy="future"))
+    legacy = {field: key for key, field in LEGACY_HER_KEYS.items()}
+    for field, value in (her or default).items():
+        if field in legacy:
+            flat[legacy[field]] = value
+        elif field not in ("strategy", "feature_distance") and value != default[field]:
+            flat[f"her_{field}"] = value
+    return flat
 
 
 def write_config(config: RunConfig, run_dir: str | Path) -> Path:

@@ -397,14 +397,22 @@ class SACLearner:
         if owed.max() == 0:
             return learner, owed
         learner = store_seed_rows(learner, season.take_rows(), self.her)
-        sums = {}
-        for k in range(int(owed.max())):
-            learner, metrics = self._gradient_step(learner, owed > k)
-            sums = _add_metrics(sums, metrics, jnp.asarray(owed > k))
+        learner, sums = self.burst(learner, owed)
         check_finite(jax.device_get(sums), owed > 0)  # one host sync per burst
         self.metric_sums = _add_metrics(self.metric_sums, sums, jnp.ones(len(owed), bool))
         self.metric_counts = self.metric_counts + owed
         return learner, owed
+
+    def burst(self, learner: LearnerState, owed: np.ndarray) -> tuple[LearnerState, Metrics]:
+        """``max(owed)`` gradient steps, seed ``i`` taking part in the first ``owed[i]``
+        (``[S]``), each on a fresh replay batch sampled with the current params; returns the
+        new state and the per-seed sums of the steps' metrics (on the device, unchecked).
+        SAC's one update path: ``benchmarks/update_throughput.py`` times it."""
+        sums: Metrics = {}
+        for k in range(int(owed.max())):
+            learner, metrics = self._gradient_step(learner, owed > k)
+            sums = _add_metrics(sums, metrics, jnp.asarray(owed > k))
+        return learner, sums
 
     def _gradient_step(
         self, learner: LearnerState, active: np.ndarray
@@ -473,7 +481,3 @@ class ChanceLearner(PPOLearner):
         self, learner: LearnerState, season: SeasonCollection, counters: Counters
     ) -> tuple[LearnerState, Metrics]:
         return learner, {}
-
-
-LEARNERS = {"ppo": PPOLearner, "ipg": IPGLearner, "sac": SACLearner,
-            "random": ChanceLearner, "zero": ChanceLearner}  # fmt: skip

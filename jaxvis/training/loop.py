@@ -25,7 +25,8 @@ from jaxvis.envs.spaces import adapter_wrappers
 from jaxvis.envs.vector import EnvWorkerDied, make_vector_env
 from jaxvis.envs.wrappers import FrameStack, MarkFirstObservation
 from jaxvis.logging import MetricsCSV, RunProgress, TensorBoardWriter, peak_resident_mb
-from jaxvis.training.build import AGENTS, build_run
+from jaxvis.training.algorithms import ALGORITHMS
+from jaxvis.training.build import build_run
 from jaxvis.training.collect import Collector, EpisodeStats, SeasonCollection, act_per_env
 from jaxvis.training.compilation import cache_hits, compile_seconds
 from jaxvis.training.config import RunConfig
@@ -64,13 +65,13 @@ EVAL_SEED_OFFSET = 10_000_000  # evaluation env seeds never overlap the training
 SAMPLED_COLUMNS = ("val_sampled_score", "val_sampled_episode_length")
 
 
-def loss_columns(algo: str, her: str = "none") -> tuple[str, ...]:
+def loss_columns(algo: str, her: bool = False) -> tuple[str, ...]:
     """The update's metric columns of ``algo``: its agent's ``metric_names``, and the
-    learner's HER metrics when ``her`` is not 'none'."""
-    return (*AGENTS[algo].metric_names, *(HER_METRICS if her != "none" else ()))
+    learner's HER metrics with ``her``."""
+    return (*ALGORITHMS[algo].agent_cls.metric_names, *(HER_METRICS if her else ()))
 
 
-def metric_columns(algo: str, her: str = "none", eval_mode: str = "deterministic"):
+def metric_columns(algo: str, her: bool = False, eval_mode: str = "deterministic"):
     """The ``metrics.csv`` columns of a run (docs/protocol.md §5)."""
     sampled = SAMPLED_COLUMNS if eval_mode == "both" else ()
     return (*BASE_COLUMNS, *sampled, *loss_columns(algo, her), *TAIL_COLUMNS)
@@ -150,9 +151,8 @@ class Trainer:
     def run(self, state: LearnerState, progress: RunProgress) -> LearnerState:
         """Seasons from ``counters.season`` to ``config.seasons``; checkpoints as it goes."""
         cfg = self.config
-        csv = MetricsCSV(
-            self.run_dir / "metrics.csv", metric_columns(cfg.algo, cfg.her, cfg.eval_mode)
-        )
+        columns = metric_columns(cfg.algo, cfg.her is not None, cfg.eval_mode)
+        csv = MetricsCSV(self.run_dir / "metrics.csv", columns)
         csv.truncate_after(self.counters.season - 1)
         tb = TensorBoardWriter(self.run_dir / "tensorboard", purge_step=self.counters.season)
         self._finished = (state, dataclasses.replace(self.counters))
@@ -322,7 +322,7 @@ class Trainer:
             # NaN where no gradient step ran this season (SAC's warm-up).
             **{
                 k: np.asarray(losses.get(k, np.full(cfg.seeds, np.nan)))
-                for k in loss_columns(cfg.algo, cfg.her)
+                for k in loss_columns(cfg.algo, cfg.her is not None)
             },
             "steps_per_s": np.full(cfg.seeds, steps * self.env.num_envs / train_time),
             "update_s": np.full(cfg.seeds, self.update_seconds),

@@ -58,7 +58,7 @@ def summary(run_dir: Path, config: RunConfig, curves: Path | None = None) -> str
     score = np.array([float(r["season_score"]) for r in rows])
     return (
         f"finished {config.seasons} seasons x {config.seeds} seeds of {config.algo} "
-        f"(her {config.her}) on {config.env}: season score {_mean_text(score)} "
+        f"(her {config.her_name}) on {config.env}: season score {_mean_text(score)} "
         f"(per seed {np.round(score, 3).tolist()}), validation {np.mean(val):.3f} "
         f"(per seed {np.round(val, 3).tolist()}); metrics in {run_dir / 'metrics.csv'}"
         + (f", curves in {curves}" if curves is not None else "")

@@ -2,8 +2,8 @@
 
 An :class:`~jaxvis.agents.base.EpochAgent` update is ``prepare``, ``epoch`` over the prepared
 inputs' leading axis, then ``finish``. Two loops give the same numbers (tested):
-- ``"scan"``: :func:`~jaxvis.agents.base.scan_epochs` (PPO's and IPG's ``update``, SAC's
-  ``update_many``: a ``lax.scan`` of the epochs) in one call per seed path; right
+- ``"scan"``: :func:`~jaxvis.agents.base.scan_epochs` (PPO's and IPG's ``update``: a
+  ``lax.scan`` of the epochs) in one call per seed path; right
   for accelerators, where one dispatch per update is best;
 - ``"host"``: ``prepare``, each epoch with its minibatches unrolled, and ``finish`` as separate
   jitted calls, the epochs looped in Python. XLA:CPU runs CNN update steps inside a while loop

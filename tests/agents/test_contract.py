@@ -202,7 +202,7 @@ def test_value_loss_falls_on_a_fixed_batch(case):
 
 
 @pytest.mark.parametrize("path", ["vmap", "sequential"])
-@pytest.mark.parametrize("algo", ["sac", "ppo", "ipg"])
+@pytest.mark.parametrize("algo", ["ppo", "ipg"])
 def test_host_driven_epochs_equal_the_scanned_update(algo, path):
     """``make_update(loop='host')`` (jitted prepare, unrolled epochs looped in Python, finish)
     gives the scanned ``update``'s states and metrics, for 2 seeds on either seed path. The
@@ -211,9 +211,6 @@ def test_host_driven_epochs_equal_the_scanned_update(algo, path):
     agent = make_agent(algo, net)
     keys = jax.random.split(jax.random.key(4), 2)
     batches = [make_batch(algo, net, seed=10 * i + 1) for i in range(2)]
-    if algo == "sac":  # SAC's staged update is update_many over [N, B] batches
-        extra = make_batch(algo, net, seed=9)
-        batches = [jax.tree.map(lambda *xs: jnp.stack(xs), b, extra) for b in batches]
     stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *batches)
     states = over_seeds(agent.init, path)(keys)
     scanned, scanned_metrics = make_update(agent, path, loop="scan")(states, stacked, keys)

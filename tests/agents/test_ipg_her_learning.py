@@ -16,6 +16,7 @@ import pytest
 from probe import TRAIN_STEP_SIZE, reach_ipg_config
 
 from jaxvis.envs.vector import make_vector_env
+from jaxvis.replay.her import HERConfig
 from jaxvis.training.build import build_run
 from jaxvis.training.collect import WHOLE_SEASON, Collector, act_per_env
 from jaxvis.training.config import RunConfig
@@ -45,7 +46,8 @@ def test_ipg_her_future_learns_image_reach_with_a_goal_image():
     env = make_vector_env(GOAL_REACH, 1, ENVS, workers=1, env_kwargs={"step_size": TRAIN_STEP_SIZE})
     eval_env = make_vector_env(GOAL_REACH, 1, 10, workers=1)
     config = reach_ipg_config(ENVS, STEPS, epochs=4, replay_batch=64, goal_conditioned=True)
-    run_config = RunConfig(algo="ipg", her="future", her_threshold=THRESHOLD_H, env=GOAL_REACH,
+    run_config = RunConfig(algo="ipg", her=HERConfig(strategy="future", threshold=THRESHOLD_H),
+                           env=GOAL_REACH,
                            envs_per_seed=ENVS, season_steps=ENVS * STEPS, seed_path="sequential",
                            agent=config)  # fmt: skip
     run = build_run(run_config, env.single_observation_space, env.single_action_space)

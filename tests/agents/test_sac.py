@@ -217,20 +217,6 @@ def test_same_key_same_state_different_key_different_state():
     assert any(jax.tree.leaves(different))
 
 
-def test_update_many_equals_sequential_updates():
-    agent = default_agent()
-    state, update = agent.init(jax.random.key(0)), jitted_update(agent)
-    batches = [make_batch(i) for i in range(2)]
-    stacked = jax.tree.map(lambda *xs: np.stack(xs), *batches)
-    key = jax.random.key(5)
-    many, metrics = jax.jit(agent.update_many)(state, stacked, key)
-    sequential = state
-    for batch, step_key in zip(batches, jax.random.split(key, 2), strict=True):
-        sequential, last = update(sequential, batch, step_key)
-    chex.assert_trees_all_close(many, sequential, rtol=1e-5, atol=1e-6)
-    chex.assert_trees_all_close(metrics, last, rtol=1e-5, atol=1e-6)
-
-
 def test_critic_loss_falls_on_a_fixed_batch():
     agent = make_agent(learning_rate=3e-3)
     state, batch = agent.init(jax.random.key(0)), make_batch()
@@ -361,7 +347,7 @@ def test_actor_follows_the_critic_on_a_bandit():
 
 def make_reach_learner(config: SACConfig, num_envs: int, seed: int):
     """SAC, collector and a jitted ``train(state, buffer_state, key, n)`` on ImageReach: ``n``
-    replay batches sampled from the buffer, then one ``update_many``."""
+    replay batches sampled from the buffer, then ``n`` updates in one scan."""
     env = make_reach_env(num_envs)
     agent = make_sac(config, env.single_observation_space, env.single_action_space)
 
@@ -370,7 +356,9 @@ def make_reach_learner(config: SACConfig, num_envs: int, seed: int):
         sample_key, update_key = jax.random.split(key)
         keys = jax.random.split(sample_key, num_updates)
         sample = functools.partial(replay.sample, buffer_state, batch_size=config.batch_size)
-        return agent.update_many(state, jax.vmap(sample)(keys), update_key)
+        steps = (jax.vmap(sample)(keys), jax.random.split(update_key, num_updates))
+        state, metrics = jax.lax.scan(lambda s, x: agent.update(s, *x), state, steps)
+        return state, jax.tree.map(lambda m: m[-1], metrics)  # the last step's
 
     return agent, Collector(env, agent.act, seed=seed), train
 
@@ -414,7 +402,7 @@ def reach_config(**overrides) -> SACConfig:
 @pytest.mark.slow
 def test_image_reach_smoke_with_replay_and_schedule():
     # 12 iterations x 32 env steps = 384 steps; the ratio schedule owes 384 - 256 = 128
-    # updates, run as 4 update_many calls of 32 (the first three iterations are warm-up).
+    # updates, run as 4 train calls of 32 (the first three iterations are warm-up).
     agent, state, done, metrics = run_reach(reach_config(), iterations=12)
     assert done == 128 and int(state.step) == 128
     assert all(np.isfinite(float(v)) for v in metrics.values())

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxvis.checkpoint import Checkpointer
-from jaxvis.training import learners
+from jaxvis.training.algorithms import ALGORITHMS
 from jaxvis.training.run import main
 
 
@@ -30,7 +30,7 @@ def _announce(phase: str) -> None:
 def _second_update(stuck):
     """Wraps every learner's ``season_update`` so the second call runs ``stuck`` first."""
     calls = []
-    for learner in set(learners.LEARNERS.values()):
+    for learner in {algorithm.learner for algorithm in ALGORITHMS.values()}:
         original = learner.season_update
 
         def season_update(self, *args, _original=original):

@@ -133,7 +133,7 @@ def test_help_names_every_choice(capsys):
         "{0,1,2,3}",
         "{auto,vmap,sequential}",
         "{auto,scan,host}",
-        "{code,paper-table}",
+        "{code,paper-table,original}",
         "kuka-test",
         "racecar = jaxvis/RacecarZED40-v0",
         "reach",

@@ -10,7 +10,7 @@ import jaxvis.training.config as config_module
 from jaxvis.agents.ipg.config import IPGConfig
 from jaxvis.agents.ppo.config import PPOConfig
 from jaxvis.agents.sac.config import SACConfig
-from jaxvis.replay.her import HER_NAMES
+from jaxvis.replay.her import HER_NAMES, HERConfig, parse_her
 from jaxvis.training import cli
 from jaxvis.training.config import (
     CONFIG_FILENAME,
@@ -52,7 +52,11 @@ def test_defaults_are_ipg_on_kuka_with_the_spec_protocol():
     [
         ({"algo": "dqn"}, "RunConfig.algo='dqn'"),
         ({"her": "later"}, "RunConfig.her='later'"),
-        ({"algo": "ppo", "agent": PPOConfig(), "her": "future"}, "RunConfig.her='future'"),
+        ({"her": "future"}, "RunConfig.her='future' is not allowed; allowed: a replay.her.HERC"),
+        (
+            {"algo": "ppo", "agent": PPOConfig(), "her": HERConfig(strategy="future")},
+            "RunConfig.her='future'",
+        ),
         ({"env": "CartPole-v1"}, "RunConfig.env='CartPole-v1'"),
         ({"seeds": 0}, "RunConfig.seeds=0"),
         ({"seeds": True}, "RunConfig.seeds=True"),
@@ -224,11 +228,11 @@ def test_season_steps_is_the_runs_and_splits_into_the_agents_minibatches():
 
 
 def test_implied_overrides():
-    assert implied_overrides("ipg", "future") == {"agent": {"network": {"goal_conditioned": True}}}
-    assert implied_overrides("sac", "none") == {"agent": {}}
+    assert implied_overrides("ipg", True) == {"agent": {"network": {"goal_conditioned": True}}}
+    assert implied_overrides("sac", False) == {"agent": {}}
     # PPO + HER is left to RunConfig, whose error names 'her' rather than the network.
-    assert implied_overrides("ppo", "final") == {"agent": {}}
-    assert implied_overrides("ppo", "none", "Pendulum-v1") == {
+    assert implied_overrides("ppo", True) == {"agent": {}}
+    assert implied_overrides("ppo", False, "Pendulum-v1") == {
         "agent": {"network": {"torso": "mlp"}}
     }
 
@@ -326,7 +330,8 @@ def test_explicit_file_value_beats_the_implied_one(tmp_path):
     file = tmp_path / "goal.yaml"
     file.write_text("agent:\n  network:\n    goal_conditioned: false\n")
     config = build_run_config({"her": "future", "config": str(file)})
-    assert config.her == "future" and not config.agent.network.goal_conditioned
+    assert config.her == HERConfig(strategy="future")
+    assert not config.agent.network.goal_conditioned
 
 
 @pytest.mark.parametrize(
@@ -395,7 +400,7 @@ def test_her_modes_and_update_loops_are_defined_once():
     for name in HER_NAMES:
         algo = "sac" if name != "none" else "ppo"
         config = build_run_config({"algo": algo, "her": name})
-        assert config.her == name
+        assert config.her == parse_her(name) and config.her_name == name
         assert config.agent.network.goal_conditioned == (name != "none")
 
 
@@ -421,3 +426,53 @@ def test_the_method_key_ignores_chunk_sizes_but_not_the_method():
     sac = build_run_config({"algo": "sac", "env": "kuka"})  # no season_chunk: nothing to drop
     sac_chunked = apply_overrides(sac, {"agent": {"network": {"conv_chunk": 8}}})
     assert method_key(sac_chunked) == method_key(sac)
+
+
+def test_her_is_one_nested_config_named_on_the_command_line():
+    """``--her NAME`` names the strategy; ``her.*`` (or format 1's flat ``her_*``) keys set
+    the rest of the HERConfig, whose defaults are its own."""
+    config = build_run_config({"algo": "sac", "her": "future-F", "set": ["her.threshold=0.6"]})
+    assert config.her == HERConfig(strategy="future", feature_distance=True, threshold=0.6)
+    flat = build_run_config({"algo": "sac", "her": "future-F", "set": ["her_threshold=0.6"]})
+    assert flat == config
+    assert build_run_config({"her": "final", "set_values": {"her.k": 3}}).her.k == 3
+    assert build_run_config({"her": "none", "set": ["her_threshold=0.6"]}).her is None
+    later = build_run_config({"her": "future", "set": ["her=none"]})
+    assert later.her is None and not later.agent.network.goal_conditioned
+    with pytest.raises(ValueError, match=r"RunConfig\.her\.strategy is required"):
+        build_run_config({"set": ["her.threshold=0.6"]})
+    with pytest.raises(ValueError, match=r"HERConfig\.threshold=-1\.0 is not allowed"):
+        build_run_config({"her": "future", "set": ["her.threshold=-1"]})
+    with pytest.raises(ValueError, match=r"RunConfig\.her='futur' is not allowed"):
+        build_run_config({"her": "futur"})
+    with pytest.raises(ValueError, match=r"agent\.replay_batch_size=128 .* her\.k \+ 1 = 3"):
+        build_run_config({"her": "future", "set": ["her.k=2"]})
+
+
+def test_format_1_configs_load_and_keep_their_method_key():
+    """A config.json of format 1 (HER flat) loads into the nested HERConfig; the method key
+    is format 1's layout, so the keys (and the point store's directory names) of runs from
+    before format 2 stay the same."""
+    for options in ({"algo": "ipg", "her": "future-F", "set": ["her.threshold_scale=median"]},
+                    {"algo": "ppo"}):  # fmt: skip
+        config = build_run_config(options)
+        flat = config_module.flat_her(config_to_dict(config))
+        assert flat["format"] == "jaxvis.RunConfig/1" and isinstance(flat["her"], str)
+        assert config_from_dict(flat) == config
+        assert config_to_dict(config)["format"] == config_module.CONFIG_FORMAT
+        kept = {k: v for k, v in flat.items() if k not in config_module.NOT_THE_METHOD}
+        for *parents, name in config_module.SPEED_ONLY:
+            table = kept
+            for parent in parents:
+                table = table[parent]
+            table.pop(name)
+        assert method_key(config) == json.dumps(kept, sort_keys=True)
+    probe = ROOT / "docs" / "runs" / "probe_mechanism" / "ipg-her-final" / "seeds-0-4"
+    assert json.loads((probe / CONFIG_FILENAME).read_text())["her_threshold"] == 0.6
+    assert read_config(probe).her == HERConfig(strategy="final", threshold=0.6)
+    # Options format 1 could not hold enter the key only where they are not the default.
+    ipg = build_run_config({"algo": "ipg", "her": "future"})
+    capacity = apply_overrides(ipg, {"her": {"success_capacity": 10}})
+    assert method_key(capacity) != method_key(ipg) and "her_success_capacity" in method_key(
+        capacity
+    )

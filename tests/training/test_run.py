@@ -58,7 +58,7 @@ def test_cli_trains_two_seeds_and_writes_finite_metrics(tmp_path, algo, extra):
                                                         ("1", "1")]  # fmt: skip
     her = extra[extra.index("--her") + 1] if "--her" in extra else "none"
     mode = extra[extra.index("--eval-mode") + 1] if "--eval-mode" in extra else "deterministic"
-    assert tuple(rows[0]) == metric_columns(algo, her, mode)
+    assert tuple(rows[0]) == metric_columns(algo, her != "none", mode)
     assert ("val_sampled_score" in rows[0]) == (mode == "both")
     if her != "none":  # the fraction of relabelled copies rewarded
         assert all(0.0 <= float(r["her/relabel_reward_rate"]) <= 1.0 for r in rows)

@@ -77,10 +77,10 @@ def test_the_paper_grids_have_the_papers_points():
         ("none", 0),
         *((kind, arch) for kind in ("luong", "bahdanau") for arch in range(4)),
     }
-    assert all(p.config.her == "future" and p.config.algo == "ipg" for p in attention)
-    strategies = {p.config.her for p in by_file["her_strategies"].points}
+    assert all(p.config.her_name == "future" and p.config.algo == "ipg" for p in attention)
+    strategies = {p.config.her_name for p in by_file["her_strategies"].points}
     assert strategies == {"none", "success", "final", "future", "success-F", "final-F", "future-F"}
-    kuka = [(p.config.algo, p.config.her) for p in by_file["algorithms_kuka"].points]
+    kuka = [(p.config.algo, p.config.her_name) for p in by_file["algorithms_kuka"].points]
     assert kuka[:4] == [("sac", "none"), ("ppo", "none"), ("ipg", "none"), ("ipg", "future")]
     assert by_file["algorithms_racecar"].points[0].config.env == "jaxvis/RacecarZED40-v0"
     stacks = {
@@ -93,11 +93,12 @@ def test_the_paper_grids_have_the_papers_points():
 def test_the_studies_run_what_they_say():
     by_file = {path.stem: load_sweep(path) for path in CONFIGS}
     probe = {p.name: p.config for p in by_file["probe_mechanism"].points}
-    her = {name: (c.her, c.her_threshold, c.her_threshold_scale) for name, c in probe.items()}
+    her = {name: c.her and (c.her_name, c.her.threshold, c.her.threshold_scale)
+           for name, c in probe.items()}  # fmt: skip
     assert her == {
-        "ipg": ("none", 0.3, "absolute"),
-        "ppo": ("none", 0.3, "absolute"),
-        "sac": ("none", 0.3, "absolute"),
+        "ipg": None,
+        "ppo": None,
+        "sac": None,
         "ipg-her-future": ("future", 0.6, "absolute"),
         "ipg-her-final": ("final", 0.6, "absolute"),
         "ipg-her-success": ("success", 0.6, "absolute"),
@@ -110,7 +111,7 @@ def test_the_studies_run_what_they_say():
     assert widths == {((8, 8, 8), 1e-3)}
     assert all(c.env == "jaxvis/ImageReachGoalEasy-v0" and c.seeds == 10 for c in probe.values())
     headline = by_file["kuka_headline"].points
-    assert [(p.config.algo, p.config.her) for p in headline] == [
+    assert [(p.config.algo, p.config.her_name) for p in headline] == [
         ("ppo", "none"),
         ("ipg", "none"),
         ("ipg", "future"),

@@ -41,7 +41,6 @@ from jaxvis.agents.base import (
     make_loss_optimizer,
     polyak_update,
     prefixed,
-    scan_epochs,
 )
 from jaxvis.agents.sac.config import SACConfig
 from jaxvis.losses.policy import sac_actor_loss
@@ -255,33 +254,6 @@ class SACAgent:
             loss_fn, self.critic_optimizer, state.params, state.critic_opt_state
         )
         return params, opt_state, prefixed({"loss": loss, **aux}, "critic")
-
-    def update_many(
-        self, state: SACState, batches: Transition, key: PRNGKey
-    ) -> tuple[SACState, Metrics]:
-        """``N`` :meth:`update` steps over ``batches [N, B]`` in one scan (acme
-        ``process_multiple_batches``); metrics are the last step's."""
-        return scan_epochs(self, state, batches, key)
-
-    def prepare(
-        self, state: SACState, batches: Transition, key: PRNGKey
-    ) -> tuple[None, tuple[Transition, jax.Array]]:
-        """The ``EpochAgent`` stages of :meth:`update_many`: one "epoch" is one step."""
-        num_steps = jax.tree.leaves(batches)[0].shape[0]
-        return None, (batches, jax.random.split(key, num_steps))
-
-    def epoch(
-        self, state: SACState, context: None, x: tuple[Transition, PRNGKey], unroll: bool = False
-    ) -> tuple[SACState, Metrics]:
-        return self.update(state, *x)
-
-    def finish(self, state: SACState, metrics: Metrics) -> tuple[SACState, Metrics]:
-        return state, jax.tree.map(lambda m: m[-1], metrics)
-
-    stops_early = False  # every owed gradient step runs
-
-    def stop_epochs(self, metrics: Metrics) -> jax.Array:
-        return jnp.zeros((), bool)
 
     def _check_batch(self, batch: Transition) -> None:
         """Shapes ``[B]``/``[B, A]``/``[B, *obs_shape]`` and dtypes of a replay batch."""

@@ -9,8 +9,9 @@ Two schedules (``SACConfig.schedule``):
   right after the warm-up with no burst of catch-up steps.
 
 Nothing is owed while ``env_steps < warmup_steps`` (the buffer cannot fill a batch yet). The
-loop calls :func:`updates_due` after each env step and runs that many updates (e.g. as one
-``update_many`` call), then adds them to its ``done_updates`` counter.
+loop calls :func:`updates_due` after each env step and runs that many updates (a burst of
+``SACAgent.update`` steps, ``jaxvis.training.learners.SACLearner.burst``), then adds them to
+its ``done_updates`` counter.
 """
 
 from __future__ import annotations
