@@ -3,6 +3,7 @@ policy modes, bad input."""
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -52,7 +53,7 @@ def test_bad_paths_and_seed_index_exit_2(run_dir, tmp_path, capsys):
     assert visualize.main([str(tmp_path)]) == 2
     assert "jaxvis visualize: error:" in capsys.readouterr().err
     assert visualize.main([str(run_dir / "checkpoints" / "7")]) == 2
-    assert "step=7" in capsys.readouterr().err
+    assert "season=7 is not allowed" in capsys.readouterr().err
     assert visualize.main([str(run_dir), "--seed-index", "3"]) == 2
     assert "--seed-index=3 is not allowed" in capsys.readouterr().err
 
@@ -75,6 +76,21 @@ def test_policy_modes_scores_each_seed_sampled_and_deterministic(tiny_runs, caps
         assert (
             clipped.strip() == "-" if mode.strip() == "deterministic" else 0 <= float(clipped) <= 1
         )
+
+
+def test_policy_modes_reads_an_export_where_the_checkpoints_are_gone(tiny_runs, tmp_path, capsys):
+    """A committed run keeps config.json and policy/ only: both modes score from the export
+    as from the checkpoint."""
+    source = tiny_runs["plain"]
+    assert policy_modes.main([str(source), "--episodes", "2"]) == 0
+    from_checkpoint = capsys.readouterr().out.splitlines()[2:]
+    committed = tmp_path / "committed"
+    committed.mkdir()
+    for name in ("config.json", "policy"):
+        copy = shutil.copytree if (source / name).is_dir() else shutil.copy
+        copy(source / name, committed / name)
+    assert policy_modes.main([str(committed), "--episodes", "2"]) == 0
+    assert capsys.readouterr().out.splitlines()[2:] == from_checkpoint
 
 
 def test_policy_modes_refuses_what_it_cannot_read(tmp_path, capsys):

@@ -9,7 +9,8 @@ Training success counts the sampled policy's episodes, validation the determinis
     jaxvis eval RUN_DIR_OR_CHECKPOINT [--episodes 200]
 
 For each seed of the run's checkpoint (the last, or the one a ``<run>/checkpoints/<step>``
-path names) it plays ``--episodes`` episodes per mode on the run's env with the run's
+path names), or of its exported final policy where the checkpoints are gone (a committed
+run's ``policy/``; ``jaxvis.load_policy``), it plays ``--episodes`` episodes per mode on the run's env with the run's
 validation seeds, and prints one row per seed and mode.
 """
 

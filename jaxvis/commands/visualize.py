@@ -29,7 +29,6 @@ import gymnasium
 import jax
 import numpy as np
 
-from jaxvis.checkpoint import Checkpointer
 from jaxvis.envs.vector import make_env
 from jaxvis.networks.saliency import (
     action_grad_cam,
@@ -37,7 +36,7 @@ from jaxvis.networks.saliency import (
     last_block_name,
     upsample,
 )
-from jaxvis.training.build import build_run
+from jaxvis.policy import PolicyError, load_policy
 from jaxvis.training.config import RunConfig, read_config
 from jaxvis.training.evaluation import deterministic_act
 from jaxvis.training.loop import EVAL_SEED_OFFSET, env_wrappers
@@ -69,18 +68,16 @@ def resolve_checkpoint(path: Path) -> tuple[Path, int | None]:
 
 
 def restore_seed_state(config: RunConfig, run_dir: Path, step: int | None, seed_index: int, env):
-    """The agent and seed ``seed_index``'s agent state restored from the run's checkpoint."""
-    run = build_run(config, env.observation_space, env.action_space)
-    target = run.state_shape()
-    directory = run_dir / "checkpoints"
-    if not directory.is_dir() or not any(p.name.isdigit() for p in directory.iterdir()):
-        raise UsageError(f"{run_dir} has no checkpoint in {directory}")
-    with Checkpointer(directory) as checkpoints:
-        try:
-            _, state, _ = checkpoints.restore(target, step)
-        except FileNotFoundError as error:
-            raise UsageError(str(error)) from error
-    return run.agent, jax.tree.map(lambda x: x[seed_index], state.agent)
+    """The agent and seed ``seed_index``'s agent state after ``step`` seasons (None: the
+    last): ``jaxvis.load_policy`` from the run's checkpoint, or from its ``policy/`` export
+    where the checkpoints are gone (a committed run). ``config`` is the run's own."""
+    try:
+        policy = load_policy(run_dir, step, seed=seed_index,
+                             observation_space=env.observation_space,
+                             action_space=env.action_space)  # fmt: skip
+    except PolicyError as error:
+        raise UsageError(str(error)) from error
+    return policy.agent, policy.state
 
 
 def play_episodes(

@@ -58,12 +58,31 @@ def pooled(args: list[str], workers: int = 2) -> list[str]:
     return args
 
 
+# Every child() process, so that a test that fails before it waits for one does not leave it
+# running, or its pipe for the garbage collector to report in a later test (reap_children).
+CHILDREN: list[subprocess.Popen] = []
+
+
 def child(args: list[str], script: Path | None = None, **popen) -> subprocess.Popen:
     """``run.py ARGS`` (or ``script ARGS``) in a child process, its output on a pipe."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     script = script or ROOT / "experiments" / "run.py"
-    return subprocess.Popen([sys.executable, str(script), *args], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, **popen)  # fmt: skip
+    command = [sys.executable, str(script), *args]
+    process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, **popen)  # fmt: skip
+    CHILDREN.append(process)
+    return process
+
+
+def reap_children() -> None:
+    """Kills every :func:`child` still running and closes every pipe."""
+    while CHILDREN:
+        process = CHILDREN.pop()
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+        if process.stdout is not None:
+            process.stdout.close()
 
 
 def wait_for_checkpoint(process: subprocess.Popen, run_dir: Path, step: int) -> None:
@@ -84,9 +103,18 @@ def env_workers(pid: int) -> list[int]:
     tracker), oldest first: the training pool's, then validation's."""
     children = []
     for task in Path(f"/proc/{pid}/task").iterdir():
-        children += [int(c) for c in (task / "children").read_text().split()]
-    workers = [c for c in children if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
+        children += [int(c) for c in _proc_text(task / "children").split()]
+    workers = [c for c in children if "spawn_main" in _proc_text(Path(f"/proc/{c}/cmdline"))]
     return sorted(workers, key=lambda c: int(Path(f"/proc/{c}/stat").read_text().split()[21]))
+
+
+def _proc_text(path: Path) -> str:
+    """A /proc file's text, empty when its thread or process ended since it was listed (XLA
+    and the pools start and end threads all the time)."""
+    try:
+        return path.read_bytes().decode(errors="replace")
+    except (FileNotFoundError, ProcessLookupError):
+        return ""
 
 
 def wait_until_idle(pid: int, seconds: float = 1.5, limit: float = 120.0) -> None:
