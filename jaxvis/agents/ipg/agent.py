@@ -164,9 +164,17 @@ def _actor_terms(
 
 def _dpg_grad_share(terms: Callable[..., Any], actor: Params) -> jax.Array:
     """``||g_DPG|| / ||g_total||`` over the actor head's params, with the torso features
-    held fixed (``terms``: :func:`_actor_terms` with every other argument bound)."""
-    total = jax.grad(lambda a: terms(a)[0])(actor)
-    dpg = jax.grad(lambda a: terms(a)[1][0])(actor)
+    held fixed (``terms``: :func:`_actor_terms` with every other argument bound). One
+    forward pass through the head, pulled back twice: for the loss and for its DPG term."""
+
+    def loss_and_dpg(a: Params) -> tuple[jax.Array, jax.Array]:
+        loss, (dpg_term, _, _) = terms(a)
+        return loss, dpg_term
+
+    (loss, dpg_term), pull = jax.vjp(loss_and_dpg, actor)
+    one, zero = jnp.ones_like(loss), jnp.zeros_like(dpg_term)
+    (total,) = pull((one, zero))
+    (dpg,) = pull((zero, one))
     return optax.tree.norm(dpg) / (optax.tree.norm(total) + NORMALIZE_EPS)
 
 
