@@ -63,6 +63,22 @@ class EpochAgent(Agent[StateT, BatchT], Protocol):
         """One epoch on ``x`` (one slice of ``xs``); ``unroll`` unrolls its inner loop."""
         ...
 
+    def minibatch_plan(self, context: Any, x: Any) -> jax.Array:
+        """The minibatch indices ``[M, B]`` that :meth:`epoch` on ``x`` draws."""
+        ...
+
+    def minibatch(
+        self, state: StateT, context: Any, x: Any, idx: jax.Array
+    ) -> tuple[StateT, Metrics]:
+        """One of :meth:`epoch`'s minibatch steps, on the minibatch ``idx [B]``: :meth:`epoch`
+        is these steps over the plan's rows, their metrics averaged, then
+        :meth:`epoch_end` (the host can drive them one call at a time)."""
+        ...
+
+    def epoch_end(self, state: StateT, context: Any, x: Any) -> tuple[StateT, Metrics]:
+        """What :meth:`epoch` does after its minibatches (IPG: its critic step)."""
+        ...
+
     def finish(self, state: StateT, metrics: Metrics) -> tuple[StateT, Metrics]:
         """The update's final state and metrics from the per-epoch metrics ``[N]`` (with
         early stopping, ``metrics[EPOCH_RAN]`` marks the epochs that ran)."""
@@ -168,6 +184,20 @@ def polyak_update(target: Params, online: Params, keep: float) -> Params:
 def prefixed(metrics: dict[str, jax.Array], prefix: str) -> Metrics:
     """``{'loss': x}`` -> ``{'prefix/loss': x}``."""
     return {f"{prefix}/{name}": value for name, value in metrics.items()}
+
+
+def q_success_gap(q: jax.Array, reward: jax.Array) -> jax.Array:
+    """``mean Q(s, a)`` over the transitions with reward > 0 minus over those with reward
+    <= 0, ``[B]`` -> ``[]``: whether the critic separates successes from failures on a
+    sparse 0/1 reward (NaN when the batch lacks either kind)."""
+    success = reward > 0
+    q = jax.lax.stop_gradient(q)
+    n_success, n_fail = jnp.sum(success), jnp.sum(~success)
+    gap = (
+        jnp.sum(jnp.where(success, q, 0.0)) / n_success
+        - jnp.sum(jnp.where(success, 0.0, q)) / n_fail
+    )
+    return jnp.where((n_success > 0) & (n_fail > 0), gap, jnp.nan)
 
 
 def check_gamma(owner: str, gamma: Any) -> None:

@@ -10,8 +10,8 @@ Training success counts the sampled policy's episodes, validation the determinis
 
 For each seed of the run's checkpoint (the last, or the one a ``<run>/checkpoints/<step>``
 path names), or of its exported final policy where the checkpoints are gone (a committed
-run's ``policy/``; ``jaxvis.load_policy``), it plays ``--episodes`` episodes per mode on the run's env with the run's
-validation seeds, and prints one row per seed and mode.
+run's ``policy/``; ``jaxvis.load_policy``), it plays ``--episodes`` episodes per mode on the
+run's env with the run's validation seeds, and prints one row per seed and mode.
 """
 
 from __future__ import annotations

@@ -107,6 +107,19 @@ class LearnerState:
     key: jax.Array
 
 
+# The companion sum of a sparse SAC metric: the gradient steps that defined it.
+STEPS_SUFFIX = "#steps"
+
+
+def season_means(sums: Metrics, steps: np.ndarray) -> Metrics:
+    """Per-seed means ``[S]`` of a season's metric ``sums`` over its gradient ``steps [S]``
+    (a sparse metric's over its own ``<name>#steps``); NaN where a seed ran none."""
+    sums = {name: np.asarray(value) for name, value in sums.items()}
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return {name: value / sums.get(name + STEPS_SUFFIX, steps)
+                for name, value in sums.items() if not name.endswith(STEPS_SUFFIX)}  # fmt: skip
+
+
 class TrainingDiverged(RuntimeError):
     """A loss became NaN or inf; the run stops and the last good checkpoint is kept."""
 
@@ -403,6 +416,16 @@ class SACLearner:
         self.metric_counts = self.metric_counts + owed
         return learner, owed
 
+    def _sum_step(self, sums: Metrics, metrics: Metrics, active: np.ndarray) -> Metrics:
+        """``sums`` plus one step's ``metrics`` of the ``active`` seeds; a sparse metric
+        (``agent.sparse_metrics``) adds only where defined and counts its steps in
+        ``<name>#steps``, so that its season mean skips the steps that left it NaN."""
+        sparse = tuple(name for name in self.agent.sparse_metrics if name in metrics)
+        defined = {f"{name}{STEPS_SUFFIX}": ~jnp.isnan(metrics[name]) for name in sparse}
+        metrics = {**metrics, **{n: jnp.nan_to_num(metrics[n], nan=0.0) for n in sparse},
+                   **{n: d.astype(jnp.float32) for n, d in defined.items()}}  # fmt: skip
+        return _add_metrics(sums, metrics, jnp.asarray(active))
+
     def burst(self, learner: LearnerState, owed: np.ndarray) -> tuple[LearnerState, Metrics]:
         """``max(owed)`` gradient steps, seed ``i`` taking part in the first ``owed[i]``
         (``[S]``), each on a fresh replay batch sampled with the current params; returns the
@@ -411,7 +434,7 @@ class SACLearner:
         sums: Metrics = {}
         for k in range(int(owed.max())):
             learner, metrics = self._gradient_step(learner, owed > k)
-            sums = _add_metrics(sums, metrics, jnp.asarray(owed > k))
+            sums = self._sum_step(sums, metrics, owed > k)
         return learner, sums
 
     def _gradient_step(
@@ -446,9 +469,7 @@ class SACLearner:
         """Adds what no burst took to the buffers; metrics are means over the season's
         gradient steps (NaN for a seed that ran none, e.g. during the warm-up)."""
         learner = store_seed_rows(learner, season.take_rows(), self.her)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            metrics = {k: np.asarray(v) / self.metric_counts
-                       for k, v in self.metric_sums.items()}  # fmt: skip
+        metrics = season_means(self.metric_sums, self.metric_counts)
         self.metric_sums, self.metric_counts = {}, np.zeros(0)
         return learner, metrics
 

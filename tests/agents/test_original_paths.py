@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 from test_ipg import EPOCHS, REPLAY, make_agent, make_batch, make_transitions
 
+from jaxvis.agents.base import q_success_gap
 from jaxvis.agents.ipg import ipg_critic_loss, ipg_policy_loss
-from jaxvis.agents.ipg.agent import q_success_gap, target_subset
+from jaxvis.agents.ipg.agent import target_subset
 from jaxvis.agents.onpolicy import SeasonBatch, baseline_loss, finish_season
 from jaxvis.losses import broadcast_mse_loss, broadcast_td_loss, mse_loss
 from jaxvis.types import Transition

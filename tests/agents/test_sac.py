@@ -20,7 +20,7 @@ from probe import (
 )
 
 from jaxvis.agents.sac import SACConfig, make_sac, updates_due
-from jaxvis.agents.sac.agent import soft_targets
+from jaxvis.agents.sac.agent import critic_loss, soft_targets
 from jaxvis.envs.vector import make_vector_env
 from jaxvis.networks import NetworkConfig
 from jaxvis.networks.distributions import sample_tanh_gaussian
@@ -194,9 +194,22 @@ def test_update_keeps_structure_shapes_dtypes_and_traces_once():
     chex.assert_trees_all_equal_shapes_and_dtypes(new, state)
     assert jax.tree.structure(new) == jax.tree.structure(state)
     assert int(new.step) == 3
-    expected = {"critic/loss", "critic/q_mean", "actor/loss", "actor/entropy"}
-    assert set(metrics) == expected | {"alpha/loss", "alpha"}
+    expected = {"critic/loss", "critic/q_mean", "actor/loss", "actor/entropy", "critic/q_gap"}
+    assert set(metrics) == expected | {"alpha/loss", "alpha"} == set(agent.metric_names)
+    # Every reward of make_batch is > 0, so the batch has no failure to set against.
+    assert np.isnan(metrics.pop("critic/q_gap"))
     assert all(np.isfinite(float(v)) for v in metrics.values())
+
+
+def test_critic_q_gap_is_the_success_gap_of_the_two_critics_mean():
+    agent = default_agent()
+    state = agent.init(jax.random.key(0))
+    batch = make_batch()._replace(reward=np.array([1.0, 0.0, 0.0, 1.0], np.float32))
+    _, aux = critic_loss(state.params, agent.networks, batch, jnp.zeros(BATCH))
+    q = np.asarray(agent.networks.q(state.params, batch.obs, batch.action)).mean(axis=1)
+    expected = q[[0, 3]].mean() - q[[1, 2]].mean()
+    np.testing.assert_allclose(aux["q_gap"], expected, rtol=1e-5, atol=1e-7)
+    assert abs(expected) > 0  # the critics differ on the four states
 
 
 def test_state_structure_does_not_depend_on_learn_alpha():
@@ -405,7 +418,9 @@ def test_image_reach_smoke_with_replay_and_schedule():
     # updates, run as 4 train calls of 32 (the first three iterations are warm-up).
     agent, state, done, metrics = run_reach(reach_config(), iterations=12)
     assert done == 128 and int(state.step) == 128
-    assert all(np.isfinite(float(v)) for v in metrics.values())
+    # A sparse metric (critic/q_gap) is NaN on a last batch without a success.
+    dense = {k: v for k, v in metrics.items() if k not in agent.sparse_metrics}
+    assert dense and all(np.isfinite(float(v)) for v in dense.values())
     assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(state.params))
 
 

@@ -4,12 +4,15 @@ Real envs (in-process ImageReach) and a tiny SAC agent."""
 
 from __future__ import annotations
 
+import gymnasium
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jaxvis.agents.sac import SACConfig, make_sac
 from jaxvis.agents.sac.schedule import owed_updates, updates_due
+from jaxvis.networks import NetworkConfig
 from jaxvis.replay import buffer as replay
 from jaxvis.replay.her import HERConfig, success_init
 from jaxvis.training.cli import parse_cli
@@ -20,6 +23,7 @@ from jaxvis.training.learners import (
     SACLearner,
     add_rows,
     add_successes,
+    season_means,
     split_evenly,
     store_rows,
     time_chunks,
@@ -102,6 +106,35 @@ def test_next_segment_asks_for_the_episodes_to_each_seeds_next_burst(tmp_path):
         ratio.close()
     finally:
         run.close()
+
+
+def make_sac_agent():
+    network = NetworkConfig(policy="tanh_gaussian", heads=("actor", "critic"),
+                            conv_filters=(4,), torso_hidden=(8,))  # fmt: skip
+    obs = gymnasium.spaces.Box(0, 255, (8, 8, 3), np.uint8)
+    return make_sac(SACConfig(network=network), obs, gymnasium.spaces.Box(-1, 1, (2,)))
+
+
+def test_season_means_skip_the_steps_that_left_a_sparse_metric_undefined():
+    """SAC's per-step sums: a sparse metric (``critic/q_gap``, NaN on a batch without a
+    success) is averaged over the steps that defined it, every other one over all steps; a
+    seed that ran no step gets NaN."""
+    learner = SACLearner(make_sac_agent(), "sequential", "host")
+    steps = [
+        {"critic/loss": [1.0, 2.0], "critic/q_gap": [np.nan, 0.5]},
+        {"critic/loss": [3.0, 4.0], "critic/q_gap": [0.2, np.nan]},
+        {"critic/loss": [5.0, 6.0], "critic/q_gap": [0.4, 0.7]},
+    ]
+    sums = {}
+    for metrics in steps:
+        metrics = {name: jnp.asarray(value, jnp.float32) for name, value in metrics.items()}
+        sums = learner._sum_step(sums, metrics, np.array([True, True]))
+    means = season_means(sums, np.array([3, 3]))
+    assert set(means) == {"critic/loss", "critic/q_gap"}
+    np.testing.assert_allclose(means["critic/loss"], [3.0, 4.0])
+    np.testing.assert_allclose(means["critic/q_gap"], [0.3, 0.6], rtol=1e-6)
+    idle = season_means({"critic/loss": np.zeros(1)}, np.zeros(1))
+    assert np.isnan(idle["critic/loss"]).all()
 
 
 class RecordingSAC(SACLearner):

@@ -41,6 +41,7 @@ from jaxvis.agents.base import (
     make_loss_optimizer,
     polyak_update,
     prefixed,
+    q_success_gap,
 )
 from jaxvis.agents.sac.config import SACConfig
 from jaxvis.losses.policy import sac_actor_loss
@@ -107,10 +108,14 @@ def soft_targets(
 def critic_loss(
     params: Params, networks: Networks, batch: Transition, y: jax.Array
 ) -> tuple[jax.Array, Metrics]:
-    """``sum_i mean_b (Q_i(s_b, a_b) - y_b)^2`` over both online critics; ``y [B]`` fixed."""
+    """``sum_i mean_b (Q_i(s_b, a_b) - y_b)^2`` over both online critics; ``y [B]`` fixed.
+
+    Aux: ``q_mean`` and ``q_gap``, :func:`~jaxvis.agents.base.q_success_gap` of the two
+    critics' mean (NaN for a batch without successes or without failures)."""
     q_tm1 = networks.q(params, batch.obs, batch.action)  # [B, 2]
     loss = jnp.sum(jax.vmap(mse_loss, in_axes=(1, None))(q_tm1, y))
-    return loss, {"q_mean": jnp.mean(q_tm1)}
+    q_gap = q_success_gap(jnp.mean(q_tm1, axis=1), batch.reward)
+    return loss, {"q_mean": jnp.mean(q_tm1), "q_gap": q_gap}
 
 
 def actor_loss(
@@ -153,7 +158,10 @@ class SACAgent:
     # The names of update's metrics, in the order metrics.csv gives them.
     metric_names: ClassVar[tuple[str, ...]] = (
         "critic/loss", "critic/q_mean", "actor/loss", "actor/entropy", "alpha/loss", "alpha",
+        "critic/q_gap",
     )  # fmt: skip
+    # Metrics that a gradient step may leave undefined (NaN); the season's mean skips them.
+    sparse_metrics: ClassVar[tuple[str, ...]] = ("critic/q_gap",)
     config: SACConfig
     networks: Networks
     obs_shape: tuple[int, ...]
@@ -197,8 +205,8 @@ class SACAgent:
 
         Returns:
             The new state and the metrics :attr:`metric_names`: 'critic/loss',
-            'critic/q_mean', 'actor/loss', 'actor/entropy' (``-mean log pi``), 'alpha/loss'
-            and 'alpha' (the temperature before the step).
+            'critic/q_mean', 'actor/loss', 'actor/entropy' (``-mean log pi``), 'alpha/loss',
+            'alpha' (the temperature before the step) and 'critic/q_gap' (:func:`critic_loss`).
         """
         self._check_batch(batch)
         target_key, actor_key = jax.random.split(key)
