@@ -30,11 +30,17 @@ them, after printing what it saw.
     python benchmarks/memory.py --list
     python benchmarks/memory.py --classes kuka-ipg-her kuka-stack-7
     python benchmarks/memory.py --classes kuka-stack-7-luong-0-lstm --programs prepare
+    python benchmarks/memory.py --run --classes kuka-stack-7-luong-0   # updates' peak RSS
+
+With ``--run`` the season updates themselves run (the learner's ``season_update``: storing,
+the replay sample, the update) on synthetic seasons of the class's shapes, still without an
+env, and the table gives each update's peak RSS: the first compiles, the later ones only run.
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import os
 import resource
 import sys
@@ -71,6 +77,9 @@ from jaxvis.types import Transition  # noqa: E402
 
 MB = 1e6
 PAGE = os.sysconf("SC_PAGE_SIZE")
+# glibc's malloc_trim returns the heap's free pages to the system: what RSS keeps after it is
+# memory in use, what it gives back was only cached by the allocator.
+LIBC = ctypes.CDLL("libc.so.6")
 
 
 class Program(NamedTuple):
@@ -133,7 +142,7 @@ class Season:
         agent = self.agent
         self.rollout = rows_spec((self.steps, self.envs), agent.obs_shape, agent.action_dim)
         self.vmap = resolve_seed_path(cfg.seed_path) == "vmap"
-        self.loop = resolve_update_loop(cfg.update_loop)
+        self.loop = resolve_update_loop(cfg.update_loop, frame_stack=cfg.agent.network.frame_stack)
 
     def seeded(self, name: str, fn: Callable, *args: Any) -> Program:
         """``fn`` per seed as the trainer jits it (``seeds.over_seeds``): vmapped over the
@@ -182,8 +191,9 @@ class Season:
 
 
 def update_stages(season: Season, batch: Any) -> list[Program]:
-    """The update's programs: the host loop's ``prepare``, unrolled ``epoch`` and ``finish``,
-    or the one scanned update (``training.updates.make_update``)."""
+    """The update's programs: the host loop's ``prepare``, unrolled ``epoch`` and ``finish``
+    (loop ``minibatch``: no epoch program, its minibatch and critic steps are measured
+    alone), or the one scanned update (``training.updates.make_update``)."""
     agent, state, key = season.agent, season.state, season.key
     if season.loop == "scan":
         return [season.seeded("update (scan)", partial(scan_epochs, agent), state, batch, key)]
@@ -192,8 +202,9 @@ def update_stages(season: Season, batch: Any) -> list[Program]:
     metrics = jax.eval_shape(epoch, state, context, drop_lead(xs))[1]
     epochs = jax.tree.leaves(xs)[0].shape[0]
     stacked = jax.tree.map(lambda m: zeros((epochs, *m.shape), m.dtype), metrics)
+    unrolled = season.seeded("epoch (unrolled)", epoch, state, context, drop_lead(xs))
     return [
-        season.seeded("epoch (unrolled)", epoch, state, context, drop_lead(xs)),
+        *([unrolled] if season.loop == "host" else []),
         season.seeded("finish", agent.finish, state, stacked),
         season.seeded("prepare", agent.prepare, state, batch, key),
     ]
@@ -334,6 +345,58 @@ def measure_class(label: str, args: argparse.Namespace, watch: Watch) -> None:
         jax.clear_caches()
 
 
+class SyntheticSeason:
+    """A collected season as ``season_update`` takes it (``finish() -> (rows, _)``): random
+    frames of the agent's shapes, rewards of 1 at about one step in eight (Kuka's episodes
+    end at a grasp attempt after about 8 steps, a third of them rewarded)."""
+
+    def __init__(self, season: Season, seed: int = 0) -> None:
+        rng = np.random.default_rng(seed)
+        lead = (season.run.config.seeds, season.steps, season.envs)
+        spec = rows_spec(lead, season.agent.obs_shape, season.agent.action_dim)
+        done = rng.random(lead) < 1 / 8
+        self.rows = Transition(
+            obs=rng.integers(0, 256, spec.obs.shape, np.uint8),
+            action=rng.uniform(-1, 1, spec.action.shape).astype(np.float32),
+            reward=(done & (rng.random(lead) < 1 / 3)).astype(np.float32),
+            next_obs=rng.integers(0, 256, spec.next_obs.shape, np.uint8),
+            terminated=done,
+            truncated=np.zeros(lead, bool),
+        )
+
+    def finish(self) -> tuple[Transition, None]:
+        return self.rows, None
+
+
+def run_updates(label: str, args: argparse.Namespace, watch: Watch) -> None:
+    """Runs ``args.updates`` season updates of the class on synthetic seasons (no env) and
+    prints the process's peak RSS in each: the first compiles its programs, the later ones
+    show what running them holds. PPO and IPG only."""
+    config = class_config(label, args.envs_per_seed, args.seeds, args.set)
+    if config.algo not in ("ppo", "ipg"):
+        raise SystemExit(f"memory.py: --run measures PPO and IPG updates, not {config.algo!r}")
+    run = build_run(config, *sub_env_spaces(config))
+    season = Season(run)
+    state = run.initial_state()
+    jax.block_until_ready(state)
+    print(f"\n### {label}: {config.seeds} seed(s) x {config.envs_per_seed} envs, season "
+          f"{season.steps} x {season.envs}; RSS after the initial state "
+          f"{rss_bytes() / MB:,.0f} MB\n\n| update | seconds | peak RSS (MB) | RSS after (MB) | "
+          "after malloc_trim (MB) |\n|---|---:|---:|---:|---:|", flush=True)  # fmt: skip
+    for i in range(args.updates):
+        synthetic = SyntheticSeason(season, seed=i)
+        watch.start(f"update {i + 1}")
+        start = time.perf_counter()
+        state, metrics = run.learner.season_update(state, synthetic, None)
+        jax.block_until_ready((state, metrics))
+        seconds, peak = time.perf_counter() - start, watch.stop()
+        del synthetic
+        after = rss_bytes()
+        LIBC.malloc_trim(0)
+        print(f"| {i + 1} | {seconds:.1f} | {peak / MB:,.0f} | {after / MB:,.0f} | "
+              f"{rss_bytes() / MB:,.0f} |", flush=True)  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--list", action="store_true", help="print the classes and exit")
@@ -360,6 +423,11 @@ def main(argv: list[str] | None = None) -> int:
         help="a run.py --set override, e.g. agent.network.conv_chunk=0",
     )
     parser.add_argument("--sac-rows", type=int, default=64, help="rows per env of a SAC burst")
+    parser.add_argument(
+        "--run", action="store_true",
+        help="run season updates on synthetic seasons and print their peak RSS instead",
+    )  # fmt: skip
+    parser.add_argument("--updates", type=int, default=2, help="season updates with --run")
     parser.add_argument("--max-rss-gb", type=float, default=10.0, help="stop above this RSS")
     parser.add_argument("--max-compile-min", type=float, default=10.0,
                         help="stop a compile after this long")  # fmt: skip
@@ -368,10 +436,11 @@ def main(argv: list[str] | None = None) -> int:
         print("\n".join(f"{label}: {' '.join(options)}" for label, options in CLASSES.items()))
         return 0
     watch = Watch(args.max_rss_gb * 1e9, args.max_compile_min * 60)
-    print(f"jax {jax.__version__} ({jax.default_backend()}), {os.cpu_count()} cores; "
-          f"nothing is run, each program is compiled alone")  # fmt: skip
+    what = "season updates run on synthetic seasons" if args.run else (
+        "nothing is run, each program is compiled alone")  # fmt: skip
+    print(f"jax {jax.__version__} ({jax.default_backend()}), {os.cpu_count()} cores; {what}")
     for label in args.classes or list(CLASSES):
-        measure_class(label, args, watch)
+        (run_updates if args.run else measure_class)(label, args, watch)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     print(f"\nprocess peak RSS {peak / MB:.0f} MB")
     return 0

@@ -49,20 +49,25 @@ def seed_slice(tree: Any, index: int) -> Any:
 
 
 @jax.jit
-def _unstack(tree: Any) -> list[Any]:
-    """All per-seed slices in one dispatch (slicing leaf by leaf costs one op per leaf)."""
-    return [seed_slice(tree, i) for i in range(num_seeds(tree))]
+def _seed_at(tree: Any, index: jax.Array) -> Any:
+    """Seed ``index``'s slice in one dispatch (slicing leaf by leaf costs one op per leaf);
+    the index is traced, so every seed shares one compiled program."""
+    return jax.tree.map(lambda leaf: jax.lax.dynamic_index_in_dim(leaf, index, keepdims=False),
+                        tree)  # fmt: skip
 
 
 _stack = jax.jit(stack_seeds)
 
 
 def loop_seeds(fn: Callable) -> Callable:
-    """Wraps a per-seed ``fn`` (jitted or a host function) to loop over the seed axis: one
-    dispatch to slice every argument, ``fn`` per seed, one to restack the results."""
+    """Wraps a per-seed ``fn`` (jitted or a host function) to loop over the seed axis: per
+    seed one dispatch to slice its arguments and ``fn``, then one to restack the results.
+    A seed's slices are made just before its call and freed after it, so the loop holds
+    one seed's copy of the arguments at a time, not every seed's."""
 
     def sequential(*args: Any) -> Any:
-        return _stack([fn(*seed_args) for seed_args in _unstack(args)])
+        seeds = num_seeds(args)
+        return _stack([fn(*_seed_at(args, jnp.int32(i))) for i in range(seeds)])
 
     return sequential
 

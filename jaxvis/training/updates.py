@@ -10,7 +10,13 @@ inputs' leading axis, then ``finish``. Two loops give the same numbers (tested):
   about 20x slower than unrolled (``benchmarks/scan_vs_loop.py``: 21 s vs 0.9 s for one PPO
   epoch of 8 x 128 on the Kuka net), and unrolling every epoch would make compile time grow
   with ``num_epochs``; so ``"auto"`` picks host on the CPU and scan elsewhere.
-Either loop composes with either seed path of :func:`jaxvis.training.seeds.over_seeds`, and
+- ``"minibatch"``: as ``"host"``, with each epoch itself driven from the host too: the
+  minibatch plan, every minibatch step and the epoch's end (IPG's critic step) as separate
+  jitted calls. An unrolled epoch of stacked frames is a long program: with 7 frames, Luong-0
+  attention and HER, XLA:CPU took minutes and over 7 GB to compile it
+  (``benchmarks/memory.py``), where one minibatch step compiles in seconds. So ``"auto"`` on
+  the CPU picks ``"minibatch"`` for a torso that stacks frames and ``"host"`` otherwise.
+Every loop composes with either seed path of :func:`jaxvis.training.seeds.over_seeds`, and
 both honour an agent's early stop (``stop_epochs``, e.g. PPO/IPG's ``target_kl``): the host loop
 stops calling epochs once every seed has stopped, and on the vmapped path keeps a stopped
 seed's state while the others go on.
@@ -30,22 +36,36 @@ from jaxvis.agents.base import EPOCH_RAN, EpochAgent, scan_epochs
 from jaxvis.training.seeds import loop_seeds, over_seeds, resolve_seed_path
 from jaxvis.types import Metrics
 
-UPDATE_LOOPS = ("auto", "scan", "host")
+UPDATE_LOOPS = ("auto", "scan", "host", "minibatch")
 
 
-def resolve_update_loop(loop: str, backend: str | None = None) -> str:
-    """``"scan"`` or ``"host"``; ``"auto"`` is host on the CPU, scan elsewhere."""
+def resolve_update_loop(loop: str, backend: str | None = None, frame_stack: int = 1) -> str:
+    """``"scan"``, ``"host"`` or ``"minibatch"``; ``"auto"`` is scan off the CPU and on it
+    minibatch for a torso of ``frame_stack > 1`` frames, host otherwise (module docstring)."""
     if loop not in UPDATE_LOOPS:
         raise ValueError(f"update_loop={loop!r} is not allowed; allowed: {UPDATE_LOOPS}")
     if loop != "auto":
         return loop
-    return "host" if (backend or jax.default_backend()) == "cpu" else "scan"
+    if (backend or jax.default_backend()) != "cpu":
+        return "scan"
+    return "minibatch" if frame_stack > 1 else "host"
 
 
-@partial(jax.jit, static_argnums=(1, 2))
-def _epoch_slices(xs: Any, num_epochs: int, axis: int) -> list[Any]:
-    """``xs`` with leaves ``[(S,) N, ...]`` -> ``N`` trees ``[(S,) ...]`` in one dispatch."""
-    return [jax.tree.map(lambda leaf, i=i: jnp.take(leaf, i, axis), xs) for i in range(num_epochs)]
+@partial(jax.jit, static_argnums=2)
+def _slice_at(xs: Any, index: jax.Array, axis: int) -> Any:
+    """Slice ``index`` of ``xs`` along ``axis`` (leaves ``[(S,) N, ...]`` -> ``[(S,) ...]``)
+    in one dispatch. Made just before its use, so the loop holds one epoch's copy (of IPG's
+    replay batch, say), not all ``N``."""
+    return jax.tree.map(
+        lambda leaf: jax.lax.dynamic_index_in_dim(leaf, index, axis, keepdims=False), xs
+    )
+
+
+@partial(jax.jit, static_argnums=1)
+def _mean_minibatches(metrics: list[Metrics], axis: int) -> Metrics:
+    """``M`` minibatch metric dicts ``[(S,)]`` -> their means ``[(S,)]``, stacked then
+    averaged as ``scan_minibatches`` does."""
+    return jax.tree.map(lambda *m: jnp.mean(jnp.stack(m, axis=axis), axis=axis), *metrics)
 
 
 @partial(jax.jit, static_argnums=1)
@@ -79,8 +99,8 @@ class HostEpochs:
         context, xs = self.prepare(state, batch, key)
         num_epochs = jax.tree.leaves(xs)[0].shape[self.axis]
         metrics, stopped = [], None
-        for x in _epoch_slices(xs, num_epochs, self.axis):
-            new_state, epoch_metrics = self.epoch(state, context, x)
+        for i in range(num_epochs):
+            new_state, epoch_metrics = self.epoch(state, context, _slice_at(xs, i, self.axis))
             if self.stop is None:
                 state = new_state
                 metrics.append(epoch_metrics)
@@ -95,6 +115,39 @@ class HostEpochs:
         return self.finish(state, _stack_epochs(metrics, self.axis))
 
 
+@dataclasses.dataclass(frozen=True)
+class HostMinibatches:
+    """One epoch as host-driven jitted calls (loop ``"minibatch"``): the agent's
+    ``minibatch_plan``, each ``minibatch`` step on its row of the plan, then ``epoch_end``;
+    the same numbers as its ``epoch`` (tested). ``axis`` as :class:`HostEpochs`'."""
+
+    plan: Callable[..., jax.Array]
+    minibatch: Callable[..., tuple[Any, Metrics]]
+    end: Callable[..., tuple[Any, Metrics]]
+    axis: int
+
+    def __call__(self, state: Any, context: Any, x: Any) -> tuple[Any, Metrics]:
+        idx = self.plan(context, x)  # [(S,) M, B]
+        metrics = []
+        for i in range(idx.shape[self.axis]):
+            state, step_metrics = self.minibatch(state, context, x, _slice_at(idx, i, self.axis))
+            metrics.append(step_metrics)
+        state, end_metrics = self.end(state, context, x)
+        return state, {**_mean_minibatches(metrics, self.axis), **end_metrics}
+
+
+def _host_stages(agent: EpochAgent, loop: str, vmap: bool) -> tuple[Callable, ...]:
+    """Jitted ``prepare``, ``epoch`` and ``finish`` for the host loop (each vmapped over
+    seeds first with ``vmap``); with loop ``"minibatch"`` the epoch is
+    :class:`HostMinibatches`."""
+    jit = (lambda fn: jax.jit(jax.vmap(fn))) if vmap else jax.jit
+    prepare, finish = jit(agent.prepare), jit(agent.finish)
+    if loop == "host":
+        return prepare, jit(partial(agent.epoch, unroll=True)), finish
+    parts = (agent.minibatch_plan, agent.minibatch, agent.epoch_end)
+    return prepare, HostMinibatches(*(jit(part) for part in parts), axis=int(vmap)), finish
+
+
 def make_update(
     agent: EpochAgent, seed_path: str = "auto", loop: str = "auto"
 ) -> Callable[[Any, Any, jax.Array], tuple[Any, Metrics]]:
@@ -106,15 +159,14 @@ def make_update(
     Args:
         agent: the agent; its stages must be pure per seed.
         seed_path: ``over_seeds`` path (``"auto"``, ``"vmap"``, ``"sequential"``).
-        loop: ``"auto"``, ``"scan"`` or ``"host"`` (module docstring).
+        loop: ``"auto"``, ``"scan"``, ``"host"`` or ``"minibatch"`` (module docstring).
     """
-    if resolve_update_loop(loop) == "scan":
+    loop = resolve_update_loop(loop, frame_stack=agent.config.network.frame_stack)
+    if loop == "scan":
         return over_seeds(partial(scan_epochs, agent), seed_path)
-    stages = (agent.prepare, partial(agent.epoch, unroll=True), agent.finish)
     stop = agent.stop_epochs if agent.stops_early else None
     if resolve_seed_path(seed_path) == "vmap":
-        prepare, epoch, finish = (jax.jit(jax.vmap(stage)) for stage in stages)
         stop = stop and jax.jit(jax.vmap(stop))
-        return HostEpochs(prepare, epoch, finish, axis=1, stop=stop)
-    prepare, epoch, finish = (jax.jit(stage) for stage in stages)
-    return loop_seeds(HostEpochs(prepare, epoch, finish, axis=0, stop=stop and jax.jit(stop)))
+        return HostEpochs(*_host_stages(agent, loop, vmap=True), axis=1, stop=stop)
+    stages = _host_stages(agent, loop, vmap=False)
+    return loop_seeds(HostEpochs(*stages, axis=0, stop=stop and jax.jit(stop)))

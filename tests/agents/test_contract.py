@@ -20,7 +20,7 @@ from jaxvis.agents.ppo import PPOConfig, make_ppo
 from jaxvis.agents.sac import SACConfig, make_sac
 from jaxvis.networks import NetworkConfig
 from jaxvis.training.seeds import over_seeds
-from jaxvis.training.updates import make_update
+from jaxvis.training.updates import make_update, resolve_update_loop
 from jaxvis.types import Transition
 
 SMALL = {
@@ -201,11 +201,13 @@ def test_value_loss_falls_on_a_fixed_batch(case):
     assert np.mean(losses[-3:]) < losses[0], losses
 
 
+@pytest.mark.parametrize("loop", ["host", "minibatch"])
 @pytest.mark.parametrize("path", ["vmap", "sequential"])
 @pytest.mark.parametrize("algo", ["ppo", "ipg"])
-def test_host_driven_epochs_equal_the_scanned_update(algo, path):
+def test_host_driven_epochs_equal_the_scanned_update(algo, path, loop):
     """``make_update(loop='host')`` (jitted prepare, unrolled epochs looped in Python, finish)
-    gives the scanned ``update``'s states and metrics, for 2 seeds on either seed path. The
+    and ``loop='minibatch'`` (each epoch's minibatch steps and end as host-driven calls too)
+    give the scanned ``update``'s states and metrics, for 2 seeds on either seed path. The
     stages are per agent, not per feature net, so the plain net stands for all."""
     net = "plain"
     agent = make_agent(algo, net)
@@ -214,6 +216,17 @@ def test_host_driven_epochs_equal_the_scanned_update(algo, path):
     stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *batches)
     states = over_seeds(agent.init, path)(keys)
     scanned, scanned_metrics = make_update(agent, path, loop="scan")(states, stacked, keys)
-    hosted, hosted_metrics = make_update(agent, path, loop="host")(states, stacked, keys)
+    hosted, hosted_metrics = make_update(agent, path, loop=loop)(states, stacked, keys)
     chex.assert_trees_all_close(hosted, scanned, rtol=2e-4, atol=2e-5)
     chex.assert_trees_all_close(hosted_metrics, scanned_metrics, rtol=2e-3, atol=1e-5)
+
+
+def test_auto_update_loop_drives_minibatches_from_the_host_for_stacked_frames():
+    """On the CPU a stacked-frame torso gets host-driven minibatches (its unrolled epoch
+    compiles for minutes), any other the host loop; off the CPU the scan."""
+    assert resolve_update_loop("auto", "cpu", frame_stack=7) == "minibatch"
+    assert resolve_update_loop("auto", "cpu", frame_stack=1) == "host"
+    assert resolve_update_loop("auto", "gpu", frame_stack=7) == "scan"
+    assert resolve_update_loop("host", "cpu", frame_stack=7) == "host"
+    with pytest.raises(ValueError, match="update_loop='while' is not allowed"):
+        resolve_update_loop("while")

@@ -366,7 +366,9 @@ def test_target_kl_stops_the_epochs_at_the_first_epoch_past_it():
         assert int(new_metrics["update/epochs"]) == (1 if target < 1 else 4)
 
 
-@pytest.mark.parametrize(("path", "loop"), [("vmap", "host"), ("sequential", "scan")])
+@pytest.mark.parametrize(
+    ("path", "loop"), [("vmap", "host"), ("sequential", "scan"), ("sequential", "minibatch")]
+)
 def test_target_kl_is_per_seed_on_every_update_path(path, loop):
     """Two seeds that stop at different epochs: each seed's result is its own single-seed
     update's, on both loops and both seed paths (vmap + host keeps a stopped seed's state

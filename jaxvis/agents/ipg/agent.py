@@ -47,7 +47,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxvis.agents.base import gradient_step, polyak_update, scan_epochs
+from jaxvis.agents.base import gradient_step, polyak_update, q_success_gap, scan_epochs
 from jaxvis.agents.ipg.config import IPGConfig
 from jaxvis.agents.onpolicy import (
     OnPolicyMethods,
@@ -55,6 +55,7 @@ from jaxvis.agents.onpolicy import (
     check_rollout,
     clipped_mean,
     init_params,
+    minibatch_indices,
     minibatch_step,
     onpolicy_parts,
     policy_log_prob,
@@ -62,6 +63,7 @@ from jaxvis.agents.onpolicy import (
     prepare_season,
     scan_minibatches,
     season_batch,
+    take_minibatch,
 )
 from jaxvis.losses.policy import NORMALIZE_EPS, dpg_loss, ipg_actor_loss, taylor_advantage
 from jaxvis.losses.value import broadcast_td_loss, mse_loss, td_target
@@ -213,20 +215,6 @@ def ipg_policy_loss(
                   "dpg_grad_share": share, "q_mu": jnp.mean(q_mu), **stats}  # fmt: skip
 
 
-def q_success_gap(q: jax.Array, reward: jax.Array) -> jax.Array:
-    """``mean Q(s, a)`` over the transitions with reward > 0 minus over those with reward
-    <= 0, ``[B]`` -> ``[]``: whether the critic separates successes from failures on a
-    sparse 0/1 reward (NaN when the batch lacks either kind)."""
-    success = reward > 0
-    q = jax.lax.stop_gradient(q)
-    n_success, n_fail = jnp.sum(success), jnp.sum(~success)
-    gap = (
-        jnp.sum(jnp.where(success, q, 0.0)) / n_success
-        - jnp.sum(jnp.where(success, 0.0, q)) / n_fail
-    )
-    return jnp.where((n_success > 0) & (n_fail > 0), gap, jnp.nan)
-
-
 def ipg_critic_loss(
     params: Params,
     networks: Networks,
@@ -313,6 +301,30 @@ class IPGAgent(OnPolicyMethods):
         state, metrics = scan_minibatches(step, state, season, key, cfg.num_minibatches, unroll)
         state, critic_metrics = self._critic_step(state, replay)
         return state, {**metrics, **critic_metrics}
+
+    def minibatch_plan(
+        self, context: tuple[SeasonBatch, jax.Array], x: tuple[PRNGKey, Transition]
+    ) -> jax.Array:
+        """The epoch's on-policy minibatch indices ``[M, N / M]`` (as :meth:`epoch`)."""
+        season, key = context[0], x[0]
+        return minibatch_indices(key, season.signal.shape[0], self.config.num_minibatches)
+
+    def minibatch(
+        self,
+        state: IPGState,
+        context: tuple[SeasonBatch, jax.Array],
+        x: tuple[PRNGKey, Transition],
+        idx: jax.Array,
+    ) -> tuple[IPGState, Metrics]:
+        """One of :meth:`epoch`'s minibatch steps, on the on-policy minibatch ``idx``."""
+        (season, dpg_scale), replay = context, x[1]
+        return self._onpolicy_step(replay.obs, dpg_scale, state, take_minibatch(season, idx))
+
+    def epoch_end(
+        self, state: IPGState, context: tuple[SeasonBatch, jax.Array], x: tuple[PRNGKey, Transition]
+    ) -> tuple[IPGState, Metrics]:
+        """What :meth:`epoch` does after its minibatches: the critic step on its replay."""
+        return self._critic_step(state, x[1])
 
     def _season_batch(self, params: Params, rollout: Transition) -> tuple[SeasonBatch, jax.Array]:
         """Shared GAE; with the control variate the signal is ``A - A_w`` before normalising

@@ -78,6 +78,7 @@ from jaxvis.agents.onpolicy.season import (
     season_advantages,
     season_batch,
     season_passes,
+    take_minibatch,
 )
 from jaxvis.agents.onpolicy.steps import (
     ActorLoss,
@@ -172,5 +173,6 @@ __all__ = [
     "season_advantages",
     "season_batch",
     "season_passes",
+    "take_minibatch",
     "value_regression",
 ]

@@ -206,8 +206,14 @@ def minibatch_indices(key: PRNGKey, num_samples: int, num_minibatches: int) -> j
     return order.reshape(num_minibatches, -1)
 
 
+def take_minibatch(batch: SeasonBatch, idx: jax.Array) -> SeasonBatch:
+    """The minibatch of ``batch`` at the indices ``idx [B]`` (a row of
+    :func:`minibatch_indices`)."""
+    return jax.tree.map(lambda x: x[idx], batch)
+
+
 def _take_step(step_fn: StepFn, batch: SeasonBatch, carry: Any, idx: jax.Array):
-    return step_fn(carry, jax.tree.map(lambda x: x[idx], batch))
+    return step_fn(carry, take_minibatch(batch, idx))
 
 
 def scan_minibatches(

@@ -27,6 +27,7 @@ from jaxvis.agents.onpolicy import (
     SeasonBatch,
     check_rollout,
     init_params,
+    minibatch_indices,
     minibatch_step,
     onpolicy_parts,
     policy_log_prob,
@@ -34,6 +35,7 @@ from jaxvis.agents.onpolicy import (
     prepare_season,
     scan_minibatches,
     season_batch,
+    take_minibatch,
 )
 from jaxvis.agents.ppo.config import PPOConfig
 from jaxvis.losses.policy import clipped_surrogate_loss
@@ -125,6 +127,22 @@ class PPOAgent(OnPolicyMethods):
         return scan_minibatches(
             self._minibatch_step, state, batch, key, self.config.num_minibatches, unroll
         )
+
+    def minibatch_plan(self, batch: SeasonBatch, key: PRNGKey) -> jax.Array:
+        """The epoch's minibatch indices ``[M, N / M]`` (as :meth:`epoch` draws them)."""
+        return minibatch_indices(key, batch.signal.shape[0], self.config.num_minibatches)
+
+    def minibatch(
+        self, state: PPOState, batch: SeasonBatch, key: PRNGKey, idx: jax.Array
+    ) -> tuple[PPOState, Metrics]:
+        """One of :meth:`epoch`'s minibatch steps, on the minibatch ``idx [N / M]``."""
+        return self._minibatch_step(state, take_minibatch(batch, idx))
+
+    def epoch_end(
+        self, state: PPOState, batch: SeasonBatch, key: PRNGKey
+    ) -> tuple[PPOState, Metrics]:
+        """What :meth:`epoch` does after its minibatches: nothing for PPO."""
+        return state, {}
 
     def _minibatch_step(self, state: PPOState, batch: SeasonBatch) -> tuple[PPOState, Metrics]:
         """One actor step, then one baseline step (the original's order), or the joint step
