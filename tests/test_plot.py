@@ -17,7 +17,7 @@ import scipy.stats
 
 from jaxvis import stats
 from jaxvis.commands import report
-from jaxvis.report import figures, runs, scores, tables
+from jaxvis.report import claims, figures, runs, scores, tables
 from jaxvis.training.config import CHANCE_ALGOS, build_run_config, read_config, write_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -117,6 +117,17 @@ def test_writes_figures_and_a_table_with_a_caption(two_methods, tmp_path, capsys
         mean_val, low_val, high_val, mean_train, low_train, high_train = numbers(row[4:8])
         assert low_val <= mean_val <= high_val and low_train <= mean_train <= high_train
         assert row[8] == "Student-t"
+
+
+def test_the_caption_names_each_methods_validation_mode(two_methods, tmp_path, capsys):
+    """A sampled-validation run (``eval_mode='sampled'``, as ``--preset original``'s IPG)
+    beside a deterministic one: the caption says which logged which."""
+    sampled = make_run(tmp_path / "sampled", noisy(0.4, 2, seed=2), algo="ppo",
+                       eval_mode="sampled")  # fmt: skip
+    code, printed, _ = run_plot([two_methods[0], sampled, "--out", tmp_path / "plots"], capsys)
+    assert code == 0
+    caption = (tmp_path / "plots" / "table.md").read_text().splitlines()[2]
+    assert "5 deterministic (ipg) / sampled (ppo) validation episodes" in caption
 
 
 def test_reported_scores_are_a_table_column_and_marks_in_both_figures(
@@ -297,7 +308,9 @@ def test_chance_level_pools_every_episode_once_and_season_band_and_default_label
 
 def test_validation_bands_of_success_envs_are_binomial_at_the_pooled_episodes():
     val = np.array([[0.4, np.nan, 0.0], [0.6, np.nan, 0.1], [0.5, 0.3, np.nan]])
-    config = types.SimpleNamespace(eval_episodes=10, env="jaxvis/ImageReach-v0")
+    config = types.SimpleNamespace(
+        eval_episodes=10, env="jaxvis/ImageReach-v0", eval_mode="deterministic"
+    )
     method = runs.Method("ipg", config, [0, 1, 2], {"val_score": val})
     mean, low, high = scores.binomial_band(method)
     # Season 0: 15 successes in 30 episodes; season 1: 3 in 10 (one seed); season 2: 1 in 20.
@@ -314,7 +327,9 @@ def test_validation_bands_of_success_envs_are_binomial_at_the_pooled_episodes():
     assert column == "val_score" and binomial and not plain
     assert "binomial 95 % (Wilson) at the seeds' 30 episodes pooled" in title
     assert "10 deterministic episodes per seed" in title and "95 % CI across seeds" in train
-    pendulum = method._replace(config=types.SimpleNamespace(eval_episodes=10, env="Pendulum-v1"))
+    pendulum = method._replace(
+        config=types.SimpleNamespace(eval_episodes=10, env="Pendulum-v1", eval_mode="deterministic")
+    )
     (_, title, binomial) = figures.curve_panels([pendulum], "mean_season_score")[1]
     assert not binomial and title.endswith("band: 95 % CI across seeds")
 
@@ -404,6 +419,19 @@ def test_claims_give_each_verdict(claims_runs, tmp_path, capsys):
     assert numbers([supported["P(better > worse) [95 % CI]"]])[0] == 1.0  # every seed wins
     assert 0.0 < float(supported["MDD (80 % power)"]) < 0.2
     assert supported["Holm p (difference)"] == "< 0.001"
+
+
+def test_a_claim_side_takes_the_method_labelled_so_over_default_labels():
+    """``--labels "ppo original,ppo"``: the claim side ``ppo`` is the method labelled so, not
+    also ``ppo original``, whose default label is ``ppo``; without such a label the default
+    label matches."""
+    config = build_run_config({"algo": "ppo", "env": "reach"})
+    faithful = runs.Method("ppo original", config, [0, 1], {})
+    corrected = runs.Method("ppo", config, [2, 3], {})
+    env = "jaxvis/ImageReach-v0"
+    assert claims.matching([faithful, corrected], env, ("ppo",)) == [corrected]
+    assert claims.matching([faithful, corrected], env, ("ppo original",)) == [faithful]
+    assert claims.matching([faithful], env, ("ppo",)) == [faithful]
 
 
 def seed_scores(run_dir: Path, metric: str) -> np.ndarray:

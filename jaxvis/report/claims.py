@@ -100,14 +100,13 @@ def compare(x: np.ndarray, y: np.ndarray, reps: int, gap: float | None) -> Compa
 
 
 def matching(methods: list[Method], env: str, labels: tuple[str, ...]) -> list[Method]:
-    """The methods of ``env`` (an id or alias) whose label or default label is in ``labels``."""
+    """The methods of ``env`` (an id or alias) whose label is in ``labels``, or, where no
+    label is, whose default label is: a method named on the command line (``--labels``) is
+    not also matched through its default label (``ppo original``'s is ``ppo``)."""
     env = ENV_ALIASES.get(env, env)
-    return [
-        method
-        for method in methods
-        if method.config.env == env
-        and (method.label in labels or default_label(method.config) in labels)
-    ]
+    in_env = [method for method in methods if method.config.env == env]
+    named = [method for method in in_env if method.label in labels]
+    return named or [method for method in in_env if default_label(method.config) in labels]
 
 
 def claim_sides(claim: Claim, methods: list[Method]) -> tuple[list[Method], list[Method]]:

@@ -24,7 +24,7 @@ from jaxvis.report.scores import (
     chance_level,
     season_band,
 )
-from jaxvis.report.tables import distinct
+from jaxvis.report.tables import distinct, validation_modes
 
 SCORES = (CUMULATIVE, SEASON, VALIDATION, "mean_val_score")  # the panels a chance line is on
 SUCCESS_ENVS = ("jaxvis/KukaDiverseObject", "jaxvis/ImageReach")  # score = success rate
@@ -126,7 +126,8 @@ def style_score_axis(ax, methods: list[Method], axis: str) -> None:
 def validation_title(methods: list[Method], binomial: bool) -> str:
     """The validation panel's title: its episodes, and which band it draws."""
     episodes = distinct(method.config.eval_episodes for method in methods)
-    title = f"validation (descriptive): {episodes} deterministic episodes per seed a season"
+    modes = validation_modes(methods)
+    title = f"validation (descriptive): {episodes} {modes} episodes per seed a season"
     if not binomial:
         return f"{title}\nband: {SEEDS_BAND}"
     pooled = distinct(len(m.seeds) * m.config.eval_episodes for m in methods)

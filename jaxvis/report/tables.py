@@ -42,6 +42,19 @@ def distinct(values: Iterable[object]) -> str:
     return " / ".join(str(value) for value in dict.fromkeys(values))
 
 
+def validation_modes(methods: list[Method]) -> str:
+    """The policy mode of ``val_score``: ``deterministic`` or ``sampled`` (a run's
+    ``eval_mode``; ``both`` logs the deterministic one there), with the methods of each
+    when they differ, e.g. ``deterministic (ppo, ipg) / sampled (ipg original)``."""
+    modes: dict[str, list[str]] = {}
+    for method in methods:
+        mode = "sampled" if method.config.eval_mode == "sampled" else "deterministic"
+        modes.setdefault(mode, []).append(method.label)
+    if len(modes) == 1:
+        return next(iter(modes))
+    return " / ".join(f"{mode} ({', '.join(labels)})" for mode, labels in modes.items())
+
+
 def interval_rule(methods: list[Method], summaries: list[Summary]) -> str:
     """The interval method in use, e.g. ``95 % Student-t CI across seeds``, with the methods
     of each when they differ."""
@@ -66,7 +79,8 @@ def caption(methods: list[Method], summaries: list[Summary]) -> str:
     episodes = distinct(method.config.eval_episodes for method in methods)
     return (
         f"{distinct(method.config.env for method in methods)}; {seeds}; {seasons} seasons of"
-        f" {steps} env steps per seed; {episodes} deterministic validation episodes per seed"
+        f" {steps} env steps per seed; {episodes} {validation_modes(methods)} validation"
+        f" episodes per seed"
         f" after each season; mean over seeds with {interval_rule(methods, summaries)}."
     )
 
