@@ -132,7 +132,7 @@ def test_help_names_every_choice(capsys):
         "{none,luong,bahdanau}",
         "{0,1,2,3}",
         "{auto,vmap,sequential}",
-        "{auto,scan,host}",
+        "{auto,scan,host,minibatch}",
         "{code,paper-table,original}",
         "kuka-test",
         "racecar = jaxvis/RacecarZED40-v0",
