@@ -48,14 +48,9 @@ def seed_slice(tree: Any, index: int) -> Any:
     return jax.tree.map(lambda leaf: leaf[index], tree)
 
 
-@jax.jit
-def _seed_at(tree: Any, index: jax.Array) -> Any:
-    """Seed ``index``'s slice in one dispatch (slicing leaf by leaf costs one op per leaf);
-    the index is traced, so every seed shares one compiled program."""
-    return jax.tree.map(lambda leaf: jax.lax.dynamic_index_in_dim(leaf, index, keepdims=False),
-                        tree)  # fmt: skip
-
-
+# Seed ``index``'s slice in one dispatch (slicing leaf by leaf costs one op per leaf); the
+# index is traced, so every seed shares one compiled program.
+_seed_at = jax.jit(seed_slice)
 _stack = jax.jit(stack_seeds)
 
 
